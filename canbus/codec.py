@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import copy
 import functools
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import NamedTuple
 
@@ -48,7 +48,7 @@ from cantools.database.namedsignalvalue import NamedSignalValue
 
 from canbus import ids
 from canbus.crc import Reject, Rejection, frame_crc
-from canbus.packer import LinearPacker, LinearUnpacker, SignalPacker
+from canbus.packer import LinearPacker, LinearUnpacker, SignalPacker, TupleUnpacker
 from weldemu.errors import UserError
 
 DEFAULT_DBC_PATH = Path(__file__).resolve().parent.parent / "dbc" / "weld_cell.dbc"
@@ -65,26 +65,55 @@ class FrameRejected(Exception):
 
 
 class CellFrame(can.Message):
-    """The ``can.Message`` the codec builds: identical, with a cheap deep copy.
+    """The ``can.Message`` the codec builds: identical, built and deep-copied cheaply.
 
     python-can's virtual bus deep-copies every frame once per receiving bus
-    object; ``can.Message.__deepcopy__`` goes through ``copy``'s reduce
-    machinery for the payload (~3x the cost of this). The copy is the same:
-    a new frame with every field, the payload in a new ``bytearray``, and
-    the channel (a name or number) deep-copied unless immutable.
+    object, and a tick sends about nine frames; ``can.Message.__init__`` and
+    its ``__deepcopy__`` (``copy``'s reduce machinery for the payload) cost
+    several times a plain assignment of the slots. Both paths below set
+    every slot of ``can.Message`` (``tests/test_can_codec.py`` checks the
+    list against python-can's): the copy is a new frame with every field,
+    the payload in a new ``bytearray`` and the channel (a name or number)
+    deep-copied unless immutable.
     """
 
     __slots__ = ()
+
+    @classmethod
+    def fd(cls, frame_id: int, data: bytes, timestamp: float) -> "CellFrame":
+        """A CAN FD data frame with bit-rate switch and a standard id, as ``can.Message(...)`` builds it."""
+        frame = _new_frame(cls)
+        frame.timestamp = timestamp
+        frame.arbitration_id = frame_id
+        frame.is_extended_id = frame.is_remote_frame = frame.is_error_frame = False
+        frame.channel = None
+        frame.data = bytearray(data)
+        frame.dlc = len(data)
+        frame.is_fd = frame.bitrate_switch = frame.is_rx = True
+        frame.error_state_indicator = False
+        return frame
 
     def __deepcopy__(self, memo: dict | None) -> "CellFrame":
         channel = self.channel
         if not isinstance(channel, (str, int, type(None))):
             channel = copy.deepcopy(channel, memo)
-        return CellFrame(timestamp=self.timestamp, arbitration_id=self.arbitration_id,
-                         is_extended_id=self.is_extended_id, is_remote_frame=self.is_remote_frame,
-                         is_error_frame=self.is_error_frame, channel=channel, dlc=self.dlc,
-                         data=bytearray(self.data), is_fd=self.is_fd, is_rx=self.is_rx,
-                         bitrate_switch=self.bitrate_switch, error_state_indicator=self.error_state_indicator)
+        frame = _new_frame(CellFrame)
+        frame.timestamp = self.timestamp
+        frame.arbitration_id = self.arbitration_id
+        frame.is_extended_id = self.is_extended_id
+        frame.is_remote_frame = self.is_remote_frame
+        frame.is_error_frame = self.is_error_frame
+        frame.channel = channel
+        frame.dlc = self.dlc
+        frame.data = bytearray(self.data)
+        frame.is_fd = self.is_fd
+        frame.is_rx = self.is_rx
+        frame.bitrate_switch = self.bitrate_switch
+        frame.error_state_indicator = self.error_state_indicator
+        return frame
+
+
+_new_frame = object.__new__
 
 
 class JointSetpointsFrame(NamedTuple):
@@ -202,10 +231,18 @@ class CellCodec:
         self._sp_id = sp.frame_id
         self._sp_id_set = frozenset((sp.frame_id,))
         self._sp_crc = self._by_name[sp.name].crc_slice
-        self._sp_packer = LinearPacker(
-            sp, [f"SP_J{j}" for j in range(1, ids.JOINT_COUNT + 1)]
-            + [f"SP_Ctrl{j}" for j in range(1, ids.JOINT_COUNT + 1)] + ["SP_Counter"])
+        sp_signals = ([f"SP_J{j}" for j in range(1, ids.JOINT_COUNT + 1)]
+                      + [f"SP_Ctrl{j}" for j in range(1, ids.JOINT_COUNT + 1)] + ["SP_Counter"])
+        self._sp_packer = LinearPacker(sp, sp_signals)
+        self._sp_unpack = TupleUnpacker(sp, sp_signals).unpack
+        self._sp_length = sp.length
+        # The last accepted JointSetpoints payload and its frame: six drives decode the same frame.
+        self._sp_memo: tuple[bytes, JointSetpointsFrame | None] = (b"", None)
+        sync = self.message("SYNC")
+        self._sync_id = sync.frame_id
+        self._sync_pack = LinearPacker(sync, ["SYNC_Counter"]).pack
         self._df_packers: dict[int, LinearPacker] = {}   # by joint
+        self._df_unpack: dict[int, tuple[int, int, Callable]] = {}   # frame id -> (joint, length, unpack)
         self._df_ids: dict[int, int] = {}                # joint -> frame id
         self._df_joint_by_id: dict[int, int] = {}
         for joint in range(1, ids.JOINT_COUNT + 1):
@@ -213,6 +250,7 @@ class CellCodec:
             p = f"DF{joint}"
             packer = LinearPacker(df, [f"{p}_ActualPos", f"{p}_Statusword", f"{p}_Counter", f"{p}_FollowingError"])
             self._df_packers[joint] = packer
+            self._df_unpack[df.frame_id] = (joint, df.length, TupleUnpacker(df, packer.signal_names).unpack)
             self._df_ids[joint] = df.frame_id
             self._df_joint_by_id[df.frame_id] = joint
         self._df_id_set = frozenset(self._df_joint_by_id)
@@ -277,10 +315,7 @@ class CellCodec:
         """A CAN FD (BRS) ``can.Message`` of ``name`` carrying ``signals``."""
         return self._frame(self._by_name[name].message.frame_id, self.encode_data(name, signals), timestamp)
 
-    @staticmethod
-    def _frame(frame_id: int, data: bytes, timestamp: float) -> can.Message:
-        return CellFrame(arbitration_id=frame_id, data=data, is_extended_id=False,
-                         is_fd=True, bitrate_switch=True, timestamp=timestamp)
+    _frame = staticmethod(CellFrame.fd)
 
     def check(self, msg: can.Message) -> Rejection | None:
         """Why a receiver must drop ``msg`` (id, frame type, length, CRC), or ``None``.
@@ -387,8 +422,30 @@ class CellCodec:
         data = self._sp_packer.pack((*positions_rad, *ctrl, counter))
         return self._frame(self._sp_id, self._with_crc(self._sp_id, data, self._sp_crc), timestamp)
 
+    def encode_sync(self, counter: int, timestamp: float = 0.0) -> can.Message:
+        """SYNC with ``SYNC_Counter`` = ``counter``: the bytes of ``encode("SYNC", ...)``."""
+        return self._frame(self._sync_id, self._sync_pack((counter,)), timestamp)
+
     def decode_joint_setpoints(self, msg: can.Message) -> JointSetpointsFrame:
         """The JointSetpoints in ``msg``; raises ``FrameRejected`` (id, length, CRC, range)."""
+        if (msg.arbitration_id == self._sp_id and not msg.is_extended_id and not msg.is_error_frame
+                and not msg.is_remote_frame):
+            data = msg.data
+            memo_data, memo_frame = self._sp_memo
+            if data == memo_data:
+                return memo_frame
+            if len(data) == self._sp_length:
+                data = bytes(data)
+                values = None
+                crc = self._sp_crc
+                if int.from_bytes(data[crc], "little") == self._crc_over(self._sp_id, data, crc):
+                    values = self._sp_unpack(data)
+                if values is not None:
+                    n = ids.JOINT_COUNT
+                    typed = JointSetpointsFrame(values[:n], values[n:2 * n], values[2 * n])
+                    self._sp_memo = (data, typed)
+                    return typed
+        # Rejected, or not a JointSetpoints frame: the general path names the reason.
         outcome = self._checked_outcome(msg, self._sp_id_set, "JointSetpoints")
         typed = outcome.typed
         if typed is None:
@@ -412,6 +469,14 @@ class CellCodec:
 
     def decode_drive_feedback(self, msg: can.Message) -> DriveFeedbackFrame:
         """The DriveFeedback<n> in ``msg``; raises ``FrameRejected`` (id, length, range)."""
+        fast = self._df_unpack.get(msg.arbitration_id)
+        if fast is not None and not msg.is_extended_id and not msg.is_error_frame and not msg.is_remote_frame:
+            joint, length, unpack = fast
+            if len(msg.data) == length:
+                values = unpack(msg.data)
+                if values is not None:
+                    return DriveFeedbackFrame(joint, *values)
+        # Rejected: the general path names the reason.
         outcome = self._checked_outcome(msg, self._df_id_set, "DriveFeedback")
         typed = outcome.typed
         if typed is None:

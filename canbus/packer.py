@@ -12,7 +12,9 @@ it. The shifts, masks and scalings below are read from the cantools
 * ``LinearUnpacker`` computes ``raw * scale + offset`` exactly as cantools'
   ``Linear(Integer)Conversion.raw_to_scaled`` does (the raw value for an
   ``IdentityConversion``), in the order of ``message.signals``, i.e. the
-  dict ``Message.decode(data, decode_choices=False)`` returns.
+  dict ``Message.decode(data, decode_choices=False)`` returns;
+* ``TupleUnpacker`` computes the same values with the receiver's range and
+  value-table checks folded in, returning a tuple (the per-tick frames).
 
 Tests (``tests/test_can_fastpath.py``) check both bit-exact against cantools
 over random values (``hypothesis``).
@@ -132,6 +134,60 @@ class LinearUnpacker:
         self.source = source
         self.unpack = namespace["unpack"]
         """``unpack(data) -> {signal name: value}`` (raw for identity signals, else ``raw * scale + offset``)."""
+
+
+class TupleUnpacker:
+    """Decode and range-check ``message`` in one generated function, for the typed tick paths.
+
+    ``unpack(data)`` returns the values of ``signal_names`` as a tuple, each
+    computed exactly as :class:`LinearUnpacker` does, or ``None`` when any
+    signal of the message (named or not) is outside its DBC range (with
+    cantools' slack) or its value table: the caller then takes the general
+    path, which names the offending signal. No dict, no per-frame objects
+    beyond the tuple. ``unpack`` does not check the length or a CRC.
+    """
+
+    def __init__(self, message: Message, signal_names: Sequence[str]) -> None:
+        _supported(message)
+        namespace: dict[str, object] = {}
+        lines = ["def unpack(data):", "    w = int.from_bytes(data, 'little')"]
+        local = {}
+        for k, signal in enumerate(message.signals):
+            if signal.byte_order != "little_endian" or signal.is_float:
+                raise ValueError(f"{message.name}.{signal.name}: only little-endian integer signals")
+            conversion = signal.conversion
+            if isinstance(conversion, NamedSignalConversion):
+                conversion = conversion._conversion
+            raw = f"((w >> {signal.start}) & {(1 << signal.length) - 1:#x})"
+            if signal.is_signed:
+                sign = 1 << (signal.length - 1)
+                raw = f"({raw} ^ {sign:#x}) - {sign:#x}"
+            if not isinstance(conversion, IdentityConversion):
+                namespace[f"s{k}"], namespace[f"o{k}"] = conversion.scale, conversion.offset
+                raw = f"({raw}) * s{k} + o{k}"
+            lines.append(f"    v{k} = {raw}")
+            if signal.choices:
+                namespace[f"c{k}"] = frozenset(signal.choices)
+                lines.append(f"    if v{k} not in c{k}: return None")
+            else:
+                slack = abs(signal.conversion.scale) * _RANGE_SLACK_STEPS
+                namespace[f"lo{k}"] = -float("inf") if signal.minimum is None else signal.minimum - slack
+                namespace[f"hi{k}"] = float("inf") if signal.maximum is None else signal.maximum + slack
+                lines.append(f"    if not lo{k} <= v{k} <= hi{k}: return None")
+            local[signal.name] = f"v{k}"
+        try:
+            returned = [local[name] for name in signal_names]
+        except KeyError as exc:
+            raise ValueError(f"{message.name}: no signal {exc.args[0]}") from None
+        lines.append(f"    return ({', '.join(returned)}{',' if len(returned) == 1 else ''})")
+        source = "\n".join(lines) + "\n"
+        exec(compile(source, f"<TupleUnpacker {message.name}>", "exec"), namespace)
+        self.message_name = message.name
+        self.length = message.length
+        self.signal_names = tuple(signal_names)
+        self.source = source
+        self.unpack = namespace["unpack"]
+        """``unpack(data) -> tuple | None`` (see the class docstring)."""
 
 
 class SignalPacker:

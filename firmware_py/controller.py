@@ -291,7 +291,7 @@ class Controller:
 
     # ---- 4. send -----------------------------------------------------------------------
     def _transmit(self, msg: can.Message) -> None:
-        msg.timestamp = self.now_s()
+        msg.timestamp = self.clock.now_ns() * 1e-9
         msg.channel = self._channel
         self.bus.send(msg)
         if self.recorder is not None:
@@ -302,9 +302,9 @@ class Controller:
         k = self._counter
         if out.nmt_start:
             self._transmit(codec.encode("NMT", {"NMT_Command": "START", "NMT_NodeId": 0}))
-        ctrl = [out.ctrl] * ids.JOINT_COUNT
-        self._transmit(codec.encode_joint_setpoints(out.q_rad, ctrl, k))
-        self._transmit(codec.encode("SYNC", {"SYNC_Counter": k}))
+        # Plain floats: packing numpy scalars costs a microsecond per joint.
+        self._transmit(codec.encode_joint_setpoints(out.q_rad.tolist(), (out.ctrl,) * ids.JOINT_COUNT, k))
+        self._transmit(codec.encode_sync(k))
         if self.sequencer.state is not CellState.IDLE:
             # From the NMT start on: the drives handle NMT before this SYNC (frames keep their
             # order on the bus) and answer it as operational nodes.

@@ -99,6 +99,7 @@ class CellSequencer:
         self.stopping = False          # a controlled stop ($STOP) is under way
         self._stop_issued = False      # ... and the pass's stitch sequencer has been told
         self._hold_ticks = 0           # ticks of the current feed hold spent in WELD
+        self._handlers = {state: getattr(self, f"_tick_{state.value.lower()}") for state in CellState}
 
     # ---- public ----------------------------------------------------------------------
     @property
@@ -150,8 +151,7 @@ class CellSequencer:
     def step(self, inputs: CellInputs) -> CellOutputs:
         """Advance one tick."""
         self._ticks_in_state += 1
-        handler = getattr(self, f"_tick_{self.state.value.lower()}")
-        handler(inputs)
+        self._handlers[self.state](inputs)
         if self.out.arc_mode in (ArcMode.ARC_ON, ArcMode.CRATER):
             self.arc_on_ticks += 1
         return self.out

@@ -8,7 +8,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from canbus import ids
-from canbus.codec import CellCodec, FrameRejected
+import copy
+
+from canbus.codec import CellCodec, CellFrame, FrameRejected
 from canbus.crc import AliveCounter, Reject, crc16_ccitt_false, frame_crc, next_counter
 
 CODEC = CellCodec()
@@ -243,3 +245,42 @@ def test_controlword_subset_maps_cia402_bits():
     assert ids.ctrl_from_controlword(0x0006) == ids.CTRL_SHUTDOWN
     assert ids.ctrl_from_controlword(0x0080) == ids.Ctrl.FAULT_RESET
     assert ids.controlword_from_ctrl(ids.Ctrl.FAULT_RESET | ids.CTRL_SWITCH_ON) == 0x0087
+
+
+# -- CellFrame: built and copied by slot assignment ---------------------------
+
+MESSAGE_SLOTS = sorted({slot for cls in can.Message.__mro__ for slot in getattr(cls, "__slots__", ())}
+                       - {"__weakref__"})
+
+
+def _fields(msg):
+    return {slot: getattr(msg, slot) for slot in MESSAGE_SLOTS}
+
+
+def test_cell_frame_is_what_can_message_builds():
+    data = bytes(range(12))
+    built = CellFrame.fd(0x181, data, 1.25)
+    reference = can.Message(arbitration_id=0x181, data=data, is_extended_id=False, is_fd=True,
+                            bitrate_switch=True, timestamp=1.25)
+    assert _fields(built) == _fields(reference)
+    assert type(built.data) is bytearray
+
+
+@pytest.mark.parametrize("channel", [None, "vcan0", 3, ["a", "list"]])
+def test_cell_frame_deep_copy_copies_every_slot(channel):
+    frame = CellFrame.fd(0x281, bytes(range(32)), 2.5)
+    frame.channel, frame.is_rx, frame.error_state_indicator = channel, False, True
+    clone = copy.deepcopy(frame)
+    assert type(clone) is CellFrame and _fields(clone) == _fields(frame)
+    assert clone.data is not frame.data
+    if isinstance(channel, list):
+        assert clone.channel is not channel
+
+
+@pytest.mark.parametrize("counter", [0, 1, 127, 255])
+def test_encode_sync_is_the_generic_encoding(counter):
+    fast = CODEC.encode_sync(counter, 0.5)
+    assert bytes(fast.data) == CODEC.encode_data("SYNC", {"SYNC_Counter": counter})
+    assert fast.arbitration_id == CODEC.frame_id("SYNC") and fast.timestamp == 0.5
+    with pytest.raises(EncodeError):
+        CODEC.encode_sync(256)

@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 from canbus import ids
 from canbus.codec import CellCodec, FrameRejected
 from canbus.crc import Reject, frame_crc
-from canbus.packer import LinearUnpacker
+from canbus.packer import LinearUnpacker, TupleUnpacker
 
 CODEC = CellCodec()
 MESSAGES = [m.name for m in CODEC.db.messages]
@@ -64,6 +64,28 @@ def test_unpacker_equals_cantools_decode(name, data):
     got = LinearUnpacker(message).unpack(payload)
     assert list(got.items()) == list(expected.items())
     assert [type(v) for v in got.values()] == [type(v) for v in expected.values()]
+
+
+@pytest.mark.parametrize("name", MESSAGES)
+@settings(max_examples=300, deadline=None)
+@given(data=st.data())
+def test_tuple_unpacker_equals_reference_decode_and_ranges(name, data):
+    message = CODEC.message(name)
+    payload = with_valid_crc(message, data.draw(st.binary(min_size=message.length, max_size=message.length)))
+    chosen = data.draw(st.permutations([s.name for s in message.signals]))
+    chosen = chosen[:data.draw(st.integers(1, len(chosen)))]
+    reason, expected = reference_decode(message, payload)
+    got = TupleUnpacker(message, chosen).unpack(payload)
+    if reason is None:
+        assert got == tuple(expected[n] for n in chosen)
+        assert [type(v) for v in got] == [type(expected[n]) for n in chosen]
+    else:
+        assert got is None
+
+
+def test_tuple_unpacker_refuses_an_unknown_signal():
+    with pytest.raises(ValueError, match="no signal"):
+        TupleUnpacker(CODEC.message("SYNC"), ["SP_J1"])
 
 
 @pytest.mark.parametrize("name", MESSAGES)

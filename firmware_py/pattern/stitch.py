@@ -367,6 +367,9 @@ class StitchSequencer:
         self._reset_pending = True
         self._operator_end: str | None = None  # None, "hold" or "finish" (stop_at_crater)
         self._resume_pending = False
+        # DONE and FAULT have no handler: step() answers them before dispatching.
+        self._handlers = {state: getattr(self, f"_tick_{state.value}") for state in StitchState
+                          if hasattr(self, f"_tick_{state.value}")}
         self._enter_approach()
 
     # ---- public -----------------------------------------------------------------------
@@ -440,8 +443,7 @@ class StitchSequencer:
             self._react(feedback)
         if self.finished:
             return self._command(ArcMode.OFF)
-        handler = getattr(self, f"_tick_{self._state.value}")
-        return handler()
+        return self._handlers[self._state]()
 
     # ---- reactions to the power source ------------------------------------------------
     def _react(self, fb: ArcFeedback) -> None:
