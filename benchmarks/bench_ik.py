@@ -1,8 +1,10 @@
 """IK speed: µs per solve (medians) for weldemu's solvers and, when installed, the peers.
 
 Prints, on the same random poses in the same run:
-- closed form single pose: ``robot.ik`` (numpy path), the scalar per-tick
-  path and ``ik_nearest`` (solve + branch choice);
+- closed form single pose: ``robot.ik`` (numpy path), the plain-float
+  solver for all branches, and the per-tick ``ik_nearest`` (pruned search
+  for the in-limit branch nearest the reference) with numpy and with float
+  arguments (``ik_nearest_scalar``);
 - closed form vectorised: ``robot.ik_batch`` over a batch, per pose;
 - general 6R single pose (Raghavan–Roth / Manocha–Canny): manocha1994,
   a random general arm, ninh2022 (spherical-wrist column grouping);
@@ -55,13 +57,16 @@ def bench_weldemu(n: int, batch: int) -> None:
     ninh = builtin_robot("ninh2022")
     q, poses = random_poses(ninh, n, 1)
     solver = ninh._closed_form
-    flanges = ninh.flange_pose(poses)
+    flange_rows = [f.tolist() for f in ninh.flange_pose(poses)]
+    pose_rows, q_lists = [p.tolist() for p in poses], q.tolist()
     ninh.ik(poses[0])
     report("closed form, single pose, robot.ik", median_us(lambda t: ninh.ik(t), poses, 3))
-    report("closed form, single pose, solver only (flange pose, DH angles)",
-           median_us(lambda k: solver.solve_fast(flanges[k], np.zeros(6)), range(n), 3))
-    report("closed form, ik_nearest (solve + in-limit branch choice)",
+    report("closed form, single pose, solver only, all branches (floats)",
+           median_us(lambda k: solver.solve_fast(flange_rows[k], 0.0, 0.0), range(n), 3))
+    report("closed form, ik_nearest (per-tick: nearest in-limit branch)",
            median_us(lambda k: ninh.ik_nearest(poses[k], q[k]), range(n), 3))
+    report("closed form, ik_nearest_scalar (same, float lists)",
+           median_us(lambda k: ninh.ik_nearest_scalar(pose_rows[k], q_lists[k]), range(n), 3))
     _, big = random_poses(ninh, batch, 2)
     times = []
     for _ in range(5):

@@ -48,6 +48,7 @@ WPS_FAULT_STATE = "FAULT"
 _STATUS_FAULT = int(ids.Status.FAULT)
 _STATUS_FOLLOWING_ERROR = int(ids.Status.FOLLOWING_ERROR)
 _FEEDBACK_FIRST, _FEEDBACK_LAST = ids.drive_feedback_id(1), ids.drive_feedback_id(ids.JOINT_COUNT)
+_WPS_STATUS, _EMCY, _HEARTBEAT = "wps_status", "emcy", "heartbeat"
 # Power-source faults the weld sequence handles itself (retries, restart policy).
 SEQUENCE_HANDLED_WPS_FAULTS = ("IGNITION_FAILED", "ARC_LOST")
 
@@ -118,6 +119,14 @@ class Controller:
             ("Wps", ids.heartbeat_id(ids.WPS_NODE_ID)),)
         self.inputs.nodes_missing = tuple(name for name, _ in self._node_ids)
         self._channel = channel_name
+        # What the controller does with a decoded frame of the other nodes, by message name.
+        self._frame_kinds = {"WpsStatus": _WPS_STATUS}
+        for message in self.codec.db.messages:
+            if message.name.startswith("EMCY_") and message.name != "EMCY_Controller":
+                self._frame_kinds[message.name] = _EMCY
+            elif message.name.startswith("Heartbeat_") and message.name != "Heartbeat_Controller":
+                self._frame_kinds[message.name] = _HEARTBEAT
+        self._choice_names: dict[tuple[str, str], dict[int, str]] = {}
 
     # ---- public ----------------------------------------------------------------------
     def now_s(self) -> float:
@@ -214,11 +223,12 @@ class Controller:
         except FrameRejected as exc:
             self._reject(exc.rejection.reason)
             return
-        if name == "WpsStatus":
+        kind = self._frame_kinds.get(name)
+        if kind is _WPS_STATUS:
             self._on_wps(signals)
-        elif name.startswith("EMCY_") and name != "EMCY_Controller":
+        elif kind is _EMCY:
             self._on_emcy(name[5:], signals)
-        elif name.startswith("Heartbeat_") and name != "Heartbeat_Controller":
+        elif kind is _HEARTBEAT:
             self._heartbeat_seen[frame_id] = self._node_clock()
             if self.inputs.nodes_missing:
                 self.inputs.nodes_missing = tuple(n for n, i in self._node_ids if i not in self._heartbeat_seen)
@@ -252,9 +262,14 @@ class Controller:
                                       power_source_fault=power_fault)
 
     def _choice(self, message: str, signal: str, signals: dict) -> str:
-        """The value-table name of a raw signal value (the DBC's VAL_ entry)."""
+        """The value-table name of a raw signal value (the DBC's VAL_ entry), else the number as text."""
         raw = int(signals[signal])
-        return str(self.codec.message(message).get_signal_by_name(signal).choices.get(raw, raw))
+        names = self._choice_names.get((message, signal))
+        if names is None:
+            choices = self.codec.message(message).get_signal_by_name(signal).choices or {}
+            names = self._choice_names[(message, signal)] = {value: str(name) for value, name in choices.items()}
+        name = names.get(raw)
+        return str(raw) if name is None else name
 
     def _on_emcy(self, node: str, signals: dict) -> None:
         code = self._choice(f"EMCY_{node}", "EMCY_ErrorCode", signals)

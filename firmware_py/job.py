@@ -67,8 +67,8 @@ class PassRuntime:
         """T_base_tcp (m) where the pass begins: above the first stitch by the approach lift."""
         return self.torch.pose_at(self.job.stitches[0].start_mm, self.sequencer.motion.approach_lift_mm)
 
-    def step(self, feedback: ArcFeedback, feed_scale: float = 1.0) -> tuple[StitchCommand, NDArray[np.float64]]:
-        """One tick: weave, stitch sequencer, torch pose (T_base_tcp, metres).
+    def step(self, feedback: ArcFeedback, feed_scale: float = 1.0) -> tuple[StitchCommand, list[list[float]]]:
+        """One tick: weave, stitch sequencer, torch pose (T_base_tcp as 4 rows of 4 floats, metres).
 
         ``feed_scale`` (0..1) scales the carrier's travel on top of the
         weave's own robot-stop holds (0: feed hold).

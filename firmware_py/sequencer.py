@@ -91,7 +91,6 @@ class CellSequencer:
         self.passes_done = 0
         self.arc_on_ticks = 0
         self.stitch_state: StitchState | None = None
-        self.tcp_pose = np.eye(4)
         self._runtime: PassRuntime | None = None
         self._move: JointMove | None = None
         self._timer = 0
@@ -244,7 +243,6 @@ class CellSequencer:
         cmd, pose = runtime.step(inputs.arc, 0.0 if held else 1.0)
         self._operator_hold(runtime.sequencer, cmd, inputs.feed_hold)
         self.stitch_state = cmd.state
-        self.tcp_pose = pose
         after = runtime.sequencer.state
         if before is StitchState.WELD and after is StitchState.CRATER:     # a stitch ends in its crater
             self.stitches_done += 1
@@ -255,7 +253,7 @@ class CellSequencer:
         out.crater_current_a, out.crater_voltage_v = crater.current_a, crater.voltage_v
         out.crater_wire_feed_m_min = crater.crater_wire_feed_m_min(runtime.job.settings.arc)
         try:
-            out.q_rad[:] = self.robot.ik_nearest(pose, out.q_rad)
+            out.q_rad[:] = self.robot.ik_nearest_scalar(pose, out.q_rad.tolist())
         except UnreachablePoseError as exc:
             self.abort(f"ik_failed: {runtime.job.label} at {cmd.s_mm:.1f} mm: {exc}")
             return

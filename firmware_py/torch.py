@@ -24,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from firmware_py.pattern.multipass import BeadPass, bead_pose_base
+from firmware_py.pattern.multipass import BeadPass, bead_pose_rows
 from firmware_py.pattern.seam import Seam
 from firmware_py.pattern.stitch import StitchCommand
 from firmware_py.pattern.weave import WeaveGenerator
@@ -45,7 +45,7 @@ class TorchPath:
         self._s_mm = start_s_mm
         self._ramp_step = tick_s / WEAVE_RAMP_S
         self._ramp = 0.0                       # envelope progress u in [0, 1]
-        self._offset_mm = np.zeros(3)
+        self._offset_mm = [0.0, 0.0, 0.0]       # weave offset (mm, base frame) of this tick
 
     def weave_step(self, welding: bool, ds_mm: float) -> float:
         """Advance the weave for a tick whose carrier would travel ``ds_mm``; returns the share allowed."""
@@ -54,25 +54,32 @@ class TorchPath:
         elif self._ramp > 0.0:
             self._ramp = max(0.0, self._ramp - self._ramp_step)
         else:
-            self._offset_mm[:] = 0.0
+            self._offset_mm = [0.0, 0.0, 0.0]
             return 1.0
         out = self.weave.step(self.seam.tangent(self._s_mm), self.seam.rotation(self._s_mm)[:, 2], abs(ds_mm))
         u = self._ramp
-        self._offset_mm[:] = out.offset_mm * (u * u * (3.0 - 2.0 * u))
+        self._offset_mm = (out.offset_mm * (u * u * (3.0 - 2.0 * u))).tolist()
         return out.travel_scale if welding else 1.0
 
-    def pose(self, cmd: StitchCommand) -> Array:
-        """T_base_tcp (4, 4, metres) for this tick's stitch command."""
+    def pose(self, cmd: StitchCommand) -> list[list[float]]:
+        """T_base_tcp (4 rows of 4 floats, metres) for this tick's stitch command."""
         if cmd.weave_reset_phase:
             self.weave.reset_phase()
         self._s_mm = cmd.s_mm
-        return self.pose_at(cmd.s_mm, cmd.lift_mm)
+        return self.pose_rows_at(cmd.s_mm, cmd.lift_mm)
 
     def pose_at(self, s_mm: float, lift_mm: float) -> Array:
-        """T_base_tcp at arc length ``s_mm`` and ``lift_mm`` with the current weave offset."""
-        pose = bead_pose_base(self.seam, s_mm, self.bead)
-        offset_mm = self._offset_mm
+        """T_base_tcp (4, 4, metres) at arc length ``s_mm`` and ``lift_mm`` with the current weave offset."""
+        return np.array(self.pose_rows_at(s_mm, lift_mm))
+
+    def pose_rows_at(self, s_mm: float, lift_mm: float) -> list[list[float]]:
+        """:meth:`pose_at` as rows of plain floats (the per-tick path)."""
+        rows = bead_pose_rows(self.seam, s_mm, self.bead)
+        o0, o1, o2 = self._offset_mm
         if lift_mm:
-            offset_mm = offset_mm + lift_mm * self.seam.groove_frame(s_mm)[:, 2]
-        pose[:3, 3] += offset_mm / 1000.0
-        return pose
+            (_, _, g0), (_, _, g1), (_, _, g2) = self.seam.rotation_and_groove_rows(s_mm)[1]
+            o0, o1, o2 = o0 + lift_mm * g0, o1 + lift_mm * g1, o2 + lift_mm * g2
+        rows[0][3] += o0 / 1000.0
+        rows[1][3] += o1 / 1000.0
+        rows[2][3] += o2 / 1000.0
+        return rows

@@ -40,8 +40,8 @@ def test_batched_and_scalar_paths_agree_with_single():
     for k, target in enumerate(targets):
         single = robot.ik(target, method="closed_form")
         np.testing.assert_allclose(batch[k][valid[k]], single, atol=1e-12)
-        fast = robot.joints_from_dh(robot._closed_form.solve_fast(robot.flange_pose(target), np.zeros(6)))
-        np.testing.assert_allclose(fast, single, atol=1e-12)
+        fast = robot._closed_form.solve_fast(robot.flange_pose(target).tolist(), 0.0, 0.0)  # free DH angles 0
+        np.testing.assert_allclose(robot.joints_from_dh(np.array(fast)), single, atol=1e-12)
 
 
 def test_other_spherical_wrist_twists_and_offsets():

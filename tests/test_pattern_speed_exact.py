@@ -58,3 +58,32 @@ def test_trapezoid_phases_are_computed_once_and_unchanged():
     move = TrapezoidMove.plan(10.0, 7.0, 1000.0)
     # accelerate 7 ms, cruise (10 - 2 * 0.0245) / 7 s, decelerate 7 ms
     assert move.duration_s == move.duration_s == pytest.approx(0.007 + (10.0 - 0.049) / 7.0 + 0.007, rel=1e-12)
+
+
+def definition_frame(seam: Seam, s_mm: float) -> np.ndarray:
+    """The groove frame by its definition (module docstring of seam.py), in numpy vector operations."""
+    x = seam.tangent(s_mm)
+    for candidate in (-seam.rotation(s_mm)[:, 2], np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0])):
+        z = candidate - np.dot(candidate, x) * x
+        if np.linalg.norm(z) > 1e-6:
+            break
+    z = z / np.linalg.norm(z)
+    return np.column_stack([x, np.cross(z, x), z])
+
+
+@settings(max_examples=500, deadline=None)
+@given(st.floats(-5.0, TURNING.length_mm + 5.0))
+def test_float_rows_are_the_array_definitions(s_mm):
+    rot, frame = TURNING.rotation_and_groove_rows(s_mm)
+    assert np.array(rot).tobytes() == TURNING.rotation(s_mm).tobytes()
+    np.testing.assert_allclose(np.array(frame), definition_frame(TURNING, s_mm), rtol=0.0, atol=1e-15)
+    seg = np.clip(s_mm, 0.0, TURNING.length_mm)
+    np.testing.assert_allclose(TURNING.position_floats_mm(s_mm), TURNING.positions_mm(seg), rtol=0.0, atol=1e-12)
+    assert all(type(v) is float for row in frame for v in row)
+
+
+def test_torch_along_the_travel_takes_the_world_fallbacks():
+    along = Seam([TeachPoint((0, 0, 0), (0, 90, 0)), TeachPoint((100, 0, 0), (0, 90, 0))])   # tool z = +X = travel
+    frame = np.array(along.rotation_and_groove_rows(50.0)[1])
+    np.testing.assert_allclose(frame, definition_frame(along, 50.0), atol=1e-15)
+    np.testing.assert_allclose(frame[:, 2], [0.0, 0.0, 1.0], atol=1e-15)    # world Z stands in for -A

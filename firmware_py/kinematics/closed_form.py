@@ -44,7 +44,14 @@ def _solve_trig(a: Array, b: Array, c: Array, ref: Array) -> tuple[Array, Array,
     return np.where(singular, ref, phi + delta), np.where(singular, ref, phi - delta), ok
 
 
+def _clip_unit(x: float) -> float:
+    """``max(-1.0, min(1.0, x))`` (NaN gives 1.0 as there), without the slow builtin calls."""
+    x = x if x < 1.0 else 1.0
+    return x if x > -1.0 else -1.0
+
+
 def _solve_trig_scalar(a: float, b: float, c: float, ref: float) -> tuple[float, float] | None:
+    """:func:`_solve_trig` for one equation: (x_plus, x_minus), or None without a root."""
     r = math.hypot(a, b)
     if r < SINGULAR_RADIUS:
         return (ref, ref) if abs(c) < SINGULAR_RADIUS else None
@@ -52,7 +59,7 @@ def _solve_trig_scalar(a: float, b: float, c: float, ref: float) -> tuple[float,
     if abs(ratio) > 1.0 + REACH_SLACK:
         return None
     phi = math.atan2(b, a)
-    delta = math.acos(max(-1.0, min(1.0, ratio)))
+    delta = math.acos(_clip_unit(ratio))
     return phi + delta, phi - delta
 
 
@@ -70,7 +77,10 @@ class ClosedFormSolver:
         # elbow link in the joint-3 plane: (a3, −sin α3·d4) = ρ3·(cos φ3, sin φ3)
         bx, by = float(a[2]), float(-self.sa[2] * d[3])
         self.rho3, self.phi3 = math.hypot(bx, by), math.atan2(by, bx)
+        # law of cosines at the elbow: cos(θ3 + φ3) = (|w|² − a2² − ρ3²) / (2·a2·ρ3)
+        self.a2_sq, self.rho3_sq, self.two_a2_rho3 = self.a2**2, self.rho3**2, 2.0 * self.a2 * self.rho3
         self.sign5 = 1.0 if self.sa[4] > 0 else -1.0
+        self.twists03 = tuple(zip(self.ca[:3], self.sa[:3]))  # (cos α_i, sin α_i) of joints 1–3
 
     # ---------------------------------------------------------------- batched
     def solve_batch(self, t_flange: Array, theta_ref: Array | None = None) -> tuple[Array, NDArray[np.bool_]]:
@@ -143,60 +153,79 @@ class ClosedFormSolver:
         return x, y, z
 
     # ----------------------------------------------------------------- scalar
-    def solve_fast(self, t_flange: Array, theta_ref: Array) -> Array:
-        """(n, 6) DH angles of the valid solutions for one flange pose (4, 4), in plain floats
-        (the single-pose and per-tick path). ``theta_ref`` (6,) DH angles supply the free
-        θ1 / θ4 at shoulder / wrist singularities."""
-        (r00, r01, r02, ox), (r10, r11, r12, oy), (r20, r21, r22, oz) = t_flange[:3].tolist()
-        ref1, ref4 = float(theta_ref[0]), float(theta_ref[3])
-        ca0, ca1_, ca2, ca3, ca4, ca5 = self.ca
-        sa0, sa1_, sa2, sa3, sa4, sa5 = self.sa
-        # wrist centre
-        px = ox - self.a6 * r00 - self.d6 * (r01 * sa5 + r02 * ca5)
-        py = oy - self.a6 * r10 - self.d6 * (r11 * sa5 + r12 * ca5)
-        pz = oz - self.a6 * r20 - self.d6 * (r21 * sa5 + r22 * ca5)
-        # columns 0 and 2 of the target R06·Rx(−α6) (index 5 is joint 6): x6 and z5
-        g0 = (r00, r10, r20)
-        g2 = (r01 * sa5 + r02 * ca5, r11 * sa5 + r12 * ca5, r21 * sa5 + r22 * ca5)
-        out = []
-        roots1 = _solve_trig_scalar(-sa0 * py, sa0 * px, self.h - ca0 * (pz - self.d1), ref1)
-        if roots1 is None:
-            return np.zeros((0, 6))
-        for th1 in roots1:
-            c1, s1 = math.cos(th1), math.sin(th1)
-            u = c1 * px + s1 * py - self.a1
-            v = ca0 * (-s1 * px + c1 * py) + sa0 * (pz - self.d1)
-            cos_e = (u * u + v * v - self.a2**2 - self.rho3**2) / (2.0 * self.a2 * self.rho3)
-            if abs(cos_e) > 1.0 + REACH_SLACK:
-                continue
-            elbow = math.acos(max(-1.0, min(1.0, cos_e)))
-            for e in (elbow, -elbow):
-                th3 = e - self.phi3
-                th2 = math.atan2(v, u) - math.atan2(self.rho3 * math.sin(e), self.a2 + self.rho3 * math.cos(e))
-                # R03ᵀ applied to the two needed columns
-                m = self._r03t_apply(th1, th2, th3, g2)
-                n0 = self._r03t_apply(th1, th2, th3, g0)
-                roots4 = _solve_trig_scalar(-sa3 * m[1], sa3 * m[0], ca4 - ca3 * m[2], ref4)
-                if roots4 is None:
-                    continue
-                for th4 in roots4:
-                    c4, s4 = math.cos(th4), math.sin(th4)
-                    wx = c4 * m[0] + s4 * m[1]
-                    wy = ca3 * (-s4 * m[0] + c4 * m[1]) + sa3 * m[2]
-                    th5 = math.atan2(self.sign5 * wx, -self.sign5 * wy)
-                    n1x, n1y = c4 * n0[0] + s4 * n0[1], -s4 * n0[0] + c4 * n0[1]
-                    n2y, n2z = ca3 * n1y + sa3 * n0[2], -sa3 * n1y + ca3 * n0[2]
-                    c5, s5 = math.cos(th5), math.sin(th5)
-                    n3x, n3y = c5 * n1x + s5 * n2y, -s5 * n1x + c5 * n2y
-                    th6 = math.atan2(ca4 * n3y + sa4 * n2z, n3x)
-                    out.append((th1, th2, th3, th4, th5, th6))
-        return np.array(out) if out else np.zeros((0, 6))
+    # One pose in plain floats (the single-pose and per-tick path), stage by stage
+    # along the branch tree θ1 → (θ2, θ3) → θ4 → (θ5, θ6), so that a caller can
+    # skip subtrees (nearest.nearest_closed_form). Angles are DH angles (rad);
+    # a ``target`` is (px, py, pz, x6, z5): the wrist centre (m) and the flange's
+    # x6 axis and joint-5 z axis (unit 3-tuples), all in the base frame.
 
-    def _r03t_apply(self, th1: float, th2: float, th3: float, vec: tuple) -> tuple[float, float, float]:
-        """R03ᵀ·vec = R23ᵀ·R12ᵀ·R01ᵀ·vec, with R_i = Rz(θ_i)·Rx(α_i)."""
-        x, y, z = vec
-        for i, th in enumerate((th1, th2, th3)):
+    def target(self, rows) -> tuple:
+        """Wrist centre ``w = o6 − a6·x6 − d6·z5`` and the axes x6, z5 of a flange pose
+        given as its first three rows (4 floats each; a fourth row is ignored)."""
+        (r00, r01, r02, ox), (r10, r11, r12, oy), (r20, r21, r22, oz) = rows[0], rows[1], rows[2]
+        sa5, ca5 = self.sa[5], self.ca[5]
+        zx, zy, zz = r01 * sa5 + r02 * ca5, r11 * sa5 + r12 * ca5, r21 * sa5 + r22 * ca5
+        return (ox - self.a6 * r00 - self.d6 * zx, oy - self.a6 * r10 - self.d6 * zy,
+                oz - self.a6 * r20 - self.d6 * zz, (r00, r10, r20), (zx, zy, zz))
+
+    def shoulder_roots(self, target: tuple, ref1: float) -> tuple[float, float] | None:
+        """θ1 (plus, minus root) from the wrist centre's height above the joint-2/3 plane;
+        ``ref1`` for both where θ1 is free (wrist centre on axis 1); None if unreachable."""
+        px, py, pz = target[0], target[1], target[2]
+        return _solve_trig_scalar(-self.sa[0] * py, self.sa[0] * px, self.h - self.ca[0] * (pz - self.d1), ref1)
+
+    def elbow_roots(self, target: tuple, th1: float) -> tuple[tuple[float, float], ...] | None:
+        """((θ2, θ3) elbow +, (θ2, θ3) elbow −) for θ1: planar two-link in frame 1; None if out of reach."""
+        px, py, pz = target[0], target[1], target[2]
+        c1, s1 = math.cos(th1), math.sin(th1)
+        u = c1 * px + s1 * py - self.a1
+        v = self.ca[0] * (c1 * py - s1 * px) + self.sa[0] * (pz - self.d1)
+        cos_e = (u * u + v * v - self.a2_sq - self.rho3_sq) / self.two_a2_rho3
+        if abs(cos_e) > 1.0 + REACH_SLACK:
+            return None
+        elbow = math.acos(_clip_unit(cos_e))  # θ3 + φ3, elbow +
+        to_wrist, a2, rho3, phi3 = math.atan2(v, u), self.a2, self.rho3, self.phi3
+        return ((to_wrist - math.atan2(rho3 * math.sin(elbow), a2 + rho3 * math.cos(elbow)), elbow - phi3),
+                (to_wrist - math.atan2(rho3 * math.sin(-elbow), a2 + rho3 * math.cos(-elbow)), -elbow - phi3))
+
+    def wrist_axes(self, target: tuple, th1: float, th2: float, th3: float) -> tuple[tuple, tuple]:
+        """(m, n): the target's z5 and x6 in frame 3, ``R03ᵀ·z5`` and ``R03ᵀ·x6``
+        (columns 2 and 0 of ``M = R03ᵀ·R06·Rx(−α6)``), with R_i = Rz(θ_i)·Rx(α_i)."""
+        (nx, ny, nz), (mx, my, mz) = target[3], target[4]
+        for th, (ca, sa) in zip((th1, th2, th3), self.twists03):
             c, s = math.cos(th), math.sin(th)
-            x, y = c * x + s * y, -s * x + c * y  # Rz(−θ)
-            y, z = self.ca[i] * y + self.sa[i] * z, -self.sa[i] * y + self.ca[i] * z  # Rx(−α)
-        return x, y, z
+            mx, my, nx, ny = c * mx + s * my, c * my - s * mx, c * nx + s * ny, c * ny - s * nx  # Rz(−θ)
+            my, mz, ny, nz = ca * my + sa * mz, ca * mz - sa * my, ca * ny + sa * nz, ca * nz - sa * ny  # Rx(−α)
+        return (mx, my, mz), (nx, ny, nz)
+
+    def wrist_roots(self, m: tuple, ref4: float) -> tuple[float, float] | None:
+        """θ4 (plus, minus root) from the third column m of M; ``ref4`` for both where θ4 is
+        free (axis 6 on axis 4); None if the orientation is unreachable for this arm."""
+        sa3 = self.sa[3]
+        return _solve_trig_scalar(-sa3 * m[1], sa3 * m[0], self.ca[4] - self.ca[3] * m[2], ref4)
+
+    def wrist_rest(self, m: tuple, n: tuple, th4: float) -> tuple[float, float]:
+        """(θ5, θ6) for θ4: θ5 from m, θ6 from ``Rx(−α5)·Rz(−θ5)·Rx(−α4)·Rz(−θ4)·n``."""
+        ca3, sa3, ca4, sa4 = self.ca[3], self.sa[3], self.ca[4], self.sa[4]
+        c4, s4 = math.cos(th4), math.sin(th4)
+        wx = c4 * m[0] + s4 * m[1]
+        wy = ca3 * (c4 * m[1] - s4 * m[0]) + sa3 * m[2]
+        th5 = math.atan2(self.sign5 * wx, -self.sign5 * wy)
+        n1x, n1y = c4 * n[0] + s4 * n[1], c4 * n[1] - s4 * n[0]
+        n2y, n2z = ca3 * n1y + sa3 * n[2], ca3 * n[2] - sa3 * n1y
+        c5, s5 = math.cos(th5), math.sin(th5)
+        n3x, n3y = c5 * n1x + s5 * n2y, c5 * n2y - s5 * n1x
+        return th5, math.atan2(ca4 * n3y + sa4 * n2z, n3x)
+
+    def solve_fast(self, rows, ref1: float, ref4: float) -> list[tuple[float, ...]]:
+        """DH angles (θ1 … θ6) of every valid branch of one flange pose (rows as for
+        :meth:`target`), in branch-index order; ``ref1``, ``ref4`` are the free θ1 / θ4
+        at shoulder / wrist singularities."""
+        target = self.target(rows)
+        out = []
+        for th1 in self.shoulder_roots(target, ref1) or ():
+            for th2, th3 in self.elbow_roots(target, th1) or ():
+                m, n = self.wrist_axes(target, th1, th2, th3)
+                for th4 in self.wrist_roots(m, ref4) or ():
+                    out.append((th1, th2, th3, th4, *self.wrist_rest(m, n, th4)))
+        return out

@@ -18,7 +18,9 @@ from functools import cached_property
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from firmware_py.kinematics.angles import wrap_to_pi
 from firmware_py.kinematics.errors import KinematicsError
+from firmware_py.kinematics.nearest import follow_branch, nearest_closed_form, select_nearest, unreachable_error
 from firmware_py.transforms import invert_transform
 
 Array = NDArray[np.float64]
@@ -54,13 +56,6 @@ def link_transforms(theta: ArrayLike, a: Array, alpha: Array, d: Array) -> Array
     out[..., 2, 3] = d
     out[..., 3, 3] = 1.0
     return out
-
-
-def wrap_to_pi(angle_rad: ArrayLike) -> Array:
-    """Angles wrapped to (−π, π] (rint-based: several times faster than np.mod)."""
-    x = np.asarray(angle_rad, dtype=float)
-    y = x - (2.0 * np.pi) * np.rint(x * (0.5 / np.pi))
-    return np.where(y <= -np.pi, y + 2.0 * np.pi, y)
 
 
 @dataclass(frozen=True, eq=False)
@@ -211,7 +206,8 @@ class DHRobot:
         if t.shape != (4, 4):
             raise KinematicsError(f"pose: need one (4, 4) transform, got shape {t.shape}")
         if self._method(method) == "closed_form":
-            theta = self._closed_form.solve_fast(t, self.theta_offset)
+            free = float(self.theta_offset[0]), float(self.theta_offset[3])  # q = 0 where θ1 / θ4 are free
+            theta = np.array(self._closed_form.solve_fast(t.tolist(), *free)).reshape(-1, 6)
         else:
             theta = self._general_solver.solve(t)
         return self.joints_from_dh(theta)
@@ -239,15 +235,54 @@ class DHRobot:
         Raises :class:`UnreachablePoseError` naming the joint and limit when
         no solution lies inside the limits, or when the pose has none.
         """
-        from firmware_py.kinematics.nearest import select_nearest
+        q = np.asarray(q_ref, dtype=float)
+        if q.shape != (6,):
+            raise KinematicsError(f"q_ref: need 6 joint angles, got shape {q.shape}")
+        if self._method(method) == "general":
+            return select_nearest(self.ik(t_base_tcp, method="general"), q, self.limits)
+        t = np.asarray(t_base_tcp, dtype=float)
+        if t.shape != (4, 4):
+            raise KinematicsError(f"pose: need one (4, 4) transform, got shape {t.shape}")
+        flange = t if self._tool_is_identity else self.flange_pose(t)
+        return np.array(self._nearest_closed_form(flange.tolist(), q.tolist()))
 
-        q_ref = np.asarray(q_ref, dtype=float)
-        if self._method(method) == "closed_form":
-            theta = self._closed_form.solve_fast(self.flange_pose(t_base_tcp), self.dh_angles(q_ref))
-            candidates = self.joints_from_dh(theta)
-        else:
-            candidates = self.ik(t_base_tcp, method="general")
-        return select_nearest(candidates, q_ref, self.limits)
+    def ik_nearest_scalar(self, t_base_tcp_rows: list[list[float]], q_ref: list[float]) -> list[float]:
+        """:meth:`ik_nearest` in plain Python floats (the per-tick call).
+
+        ``t_base_tcp_rows``: ``T_base_tcp`` as 4 rows of 4 floats (metres), e.g.
+        ``pose.tolist()``; ``q_ref``: 6 floats (rad). Returns a new list of 6
+        floats (rad), the values :meth:`ik_nearest` returns, bit for bit; raises
+        the same :class:`UnreachablePoseError`. Inputs are not validated (6
+        finite numbers). An arm without the closed form takes the general
+        solver through :meth:`ik_nearest` (no speed-up there).
+        """
+        if self.closed_form_reason is not None:
+            return self.ik_nearest(np.array(t_base_tcp_rows), q_ref).tolist()
+        if self._tool_is_identity:
+            return self._nearest_closed_form(t_base_tcp_rows, q_ref)
+        return self._nearest_closed_form(self.flange_pose(t_base_tcp_rows).tolist(), q_ref)
+
+    def _nearest_closed_form(self, flange_rows: list[list[float]], q_ref: list[float]) -> list[float]:
+        """The in-limit closed-form solution nearest ``q_ref`` (6 floats, rad) for a flange pose
+        given as rows of floats; raises :class:`UnreachablePoseError` as :func:`select_nearest`."""
+        best = nearest_closed_form(self._closed_form, flange_rows, q_ref, self._joint_maps)
+        if best is None:  # rare: every branch, for the error message
+            theta_ref = self.dh_angles(q_ref)
+            theta = self._closed_form.solve_fast(flange_rows, float(theta_ref[0]), float(theta_ref[3]))
+            raise unreachable_error(self.joints_from_dh(np.array(theta).reshape(-1, 6)), np.array(q_ref),
+                                    self.limits)
+        return best
+
+    @cached_property
+    def _tool_is_identity(self) -> bool:
+        """The TCP is the flange: IK can use the TCP pose as the flange pose unchanged."""
+        return bool(np.array_equal(self.tool, np.eye(4)))
+
+    @cached_property
+    def _joint_maps(self) -> list[tuple[float, float, float, float]]:
+        """Per joint (theta_offset, joint_sign, lo, hi) as floats (rad), for the scalar IK path."""
+        return [(float(o), float(g), float(lo), float(hi))
+                for o, g, (lo, hi) in zip(self.theta_offset, self.joint_sign, self.limits)]
 
     def ik_nearest_path(self, t_base_tcp: ArrayLike, q_start: ArrayLike) -> Array:
         """Follow one IK branch along sampled poses (N, 4, 4) from ``q_start``.
@@ -257,8 +292,6 @@ class DHRobot:
         :class:`UnreachablePoseError` with ``pose_index`` of the first sample
         that has no in-limit solution.
         """
-        from firmware_py.kinematics.nearest import follow_branch
-
         t = np.asarray(t_base_tcp, dtype=float)
         if t.ndim != 3 or t.shape[1:] != (4, 4):
             raise KinematicsError(f"poses: need shape (N, 4, 4), got {t.shape}")

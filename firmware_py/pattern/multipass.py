@@ -29,7 +29,6 @@ Label = Callable[[str], str]
 
 ORDERS = ("left_to_right", "right_to_left", "alternating", "outside_in")
 WALL_SIDES = ("left", "right")
-_IDENTITY4 = np.eye(4)
 COUNT_TOL = 1e-9            # (W - w)/step within this of an integer counts as that integer
 LAYERS_MAX = 50
 BEADS_MAX = 100
@@ -388,19 +387,24 @@ def bead_pose_base(seam: Seam, s_mm: float, bead: BeadPass) -> Array:
     The taught tool orientation at s is rotated by ``bead.work_angle_deg``
     about the groove x axis (expressed in the base frame).
     """
-    rotation, frame = seam.rotation_and_groove_frame(s_mm)
-    pose = _IDENTITY4.copy()
+    return np.array(bead_pose_rows(seam, s_mm, bead))
+
+
+def bead_pose_rows(seam: Seam, s_mm: float, bead: BeadPass) -> list[list[float]]:
+    """:func:`bead_pose_base` as four rows of four plain floats (the per-tick path), the same numbers."""
+    rotation, frame = seam.rotation_and_groove_rows(s_mm)
     if bead.work_angle_deg:
-        rotation = frame @ rotx(math.radians(bead.work_angle_deg)) @ frame.T @ rotation
-    pose[:3, :3] = rotation
-    # (position + y * frame_y + z * frame_z) / 1000 per component, in plain floats (the per-tick path).
+        f = np.array(frame)
+        rotation = (f @ rotx(math.radians(bead.work_angle_deg)) @ f.T @ np.array(rotation)).tolist()
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = rotation
+    # (position + y * frame_y + z * frame_z) / 1000 per component.
     y_mm, z_mm = bead.y_mm, bead.z_mm
-    (_, fy0, fz0), (_, fy1, fz1), (_, fy2, fz2) = frame.tolist()
-    p0, p1, p2 = seam.position_mm(s_mm).tolist()
-    pose[0, 3] = (p0 + fy0 * y_mm + fz0 * z_mm) / 1000.0
-    pose[1, 3] = (p1 + fy1 * y_mm + fz1 * z_mm) / 1000.0
-    pose[2, 3] = (p2 + fy2 * y_mm + fz2 * z_mm) / 1000.0
-    return pose
+    (_, fy0, fz0), (_, fy1, fz1), (_, fy2, fz2) = frame
+    p0, p1, p2 = seam.position_floats_mm(s_mm)
+    return [[r00, r01, r02, (p0 + fy0 * y_mm + fz0 * z_mm) / 1000.0],
+            [r10, r11, r12, (p1 + fy1 * y_mm + fz1 * z_mm) / 1000.0],
+            [r20, r21, r22, (p2 + fy2 * y_mm + fz2 * z_mm) / 1000.0],
+            [0.0, 0.0, 0.0, 1.0]]
 
 
 def passes_as_rows(passes: Sequence[BeadPass]) -> list[dict[str, float | int]]:

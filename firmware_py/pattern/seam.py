@@ -35,6 +35,7 @@ from firmware_py.transforms import rpy_to_matrix
 from weldemu.errors import UserError
 
 Array = NDArray[np.float64]
+Rows3 = tuple[tuple[float, float, float], ...]     # a 3x3 matrix as rows of plain floats
 
 SEGMENT_MIN_MM = 1e-3       # shorter segments are a teaching mistake, not geometry
 PARALLEL_TOL = 1e-6         # |T x A| below this: torch along the travel direction
@@ -66,6 +67,10 @@ class Seam:
         self._seg_dir = seg / seg_len[:, None]
         self._cum_mm = np.concatenate([[0.0], np.cumsum(seg_len)])
         self._cum_list = self._cum_mm.tolist()
+        # The same numbers as plain floats for the per-tick path (numpy costs ~1 µs a call).
+        self._pos_rows = [tuple(p) for p in self._pos.tolist()]
+        self._dir_rows = [tuple(d) for d in self._seg_dir.tolist()]
+        self._rot_rows = [tuple(map(tuple, r)) for r in self._rot.tolist()]
         # Relative rotation of each segment as a rotation vector (axis*angle,
         # in the frame of the segment's first point) for the slerp.
         rel = np.einsum("nji,njk->nik", self._rot[:-1], self._rot[1:])
@@ -100,8 +105,13 @@ class Seam:
 
     def position_mm(self, s_mm: float) -> Array:
         """Carrier position (mm, base frame) at arc length ``s_mm``."""
+        return np.array(self.position_floats_mm(s_mm))
+
+    def position_floats_mm(self, s_mm: float) -> tuple[float, float, float]:
+        """:meth:`position_mm` as plain floats: p_i + u (p_i+1 − p_i) per component."""
         i, u = self._locate(s_mm)
-        return self._pos[i] + u * (self._pos[i + 1] - self._pos[i])
+        (a0, a1, a2), (b0, b1, b2) = self._pos_rows[i], self._pos_rows[i + 1]
+        return a0 + u * (b0 - a0), a1 + u * (b1 - a1), a2 + u * (b2 - a2)
 
     def positions_mm(self, s_mm: ArrayLike) -> Array:
         """Vectorised :meth:`position_mm` for an array of arc lengths, (..., 3)."""
@@ -152,14 +162,20 @@ class Seam:
 
     def groove_frame(self, s_mm: float) -> Array:
         """Groove frame (3, 3), columns x = T, y (across, left of travel), z (up from the root)."""
-        return self.rotation_and_groove_frame(s_mm)[1]
+        return np.array(self.rotation_and_groove_rows(s_mm)[1])
 
     def rotation_and_groove_frame(self, s_mm: float) -> tuple[Array, Array]:
-        """(:meth:`rotation`, :meth:`groove_frame`) at ``s_mm``, computed together (the per-tick path)."""
+        """(:meth:`rotation`, :meth:`groove_frame`) at ``s_mm``, computed together."""
+        rot, frame = self.rotation_and_groove_rows(s_mm)
+        return np.array(rot), np.array(frame)
+
+    def rotation_and_groove_rows(self, s_mm: float) -> tuple[Rows3, Rows3]:
+        """:meth:`rotation_and_groove_frame` as rows of plain floats (the per-tick path)."""
         i, _ = self._locate(s_mm)
-        rot = self.rotation(s_mm)
-        x0, x1, x2 = self._seg_dir[i].tolist()
-        for c0, c1, c2 in ((-rot[0, 2], -rot[1, 2], -rot[2, 2]), (0.0, 0.0, 1.0), (1.0, 0.0, 0.0)):
+        rot = self._rot_rows[i] if not self._seg_turns[i] else self.rotation(s_mm).tolist()
+        x0, x1, x2 = self._dir_rows[i]
+        (_, _, a0), (_, _, a1), (_, _, a2) = rot
+        for c0, c1, c2 in ((-a0, -a1, -a2), (0.0, 0.0, 1.0), (1.0, 0.0, 0.0)):
             d = c0 * x0 + c1 * x1 + c2 * x2
             z0, z1, z2 = c0 - d * x0, c1 - d * x1, c2 - d * x2
             norm = math.sqrt(z0 * z0 + z1 * z1 + z2 * z2)
@@ -167,9 +183,9 @@ class Seam:
                 z0, z1, z2 = z0 / norm, z1 / norm, z2 / norm
                 break
         # y = z x x
-        frame = np.array([[x0, z1 * x2 - z2 * x1, z0],
-                          [x1, z2 * x0 - z0 * x2, z1],
-                          [x2, z0 * x1 - z1 * x0, z2]])
+        frame = ((x0, z1 * x2 - z2 * x1, z0),
+                 (x1, z2 * x0 - z0 * x2, z1),
+                 (x2, z0 * x1 - z1 * x0, z2))
         return rot, frame
 
 
