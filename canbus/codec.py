@@ -322,16 +322,24 @@ class CellCodec:
 
         Value ranges are checked by ``decode``, which needs the decoded values.
         """
-        outcome = self._outcome(msg)
+        # No decoding here: a receiver that goes on to decode pays for it once, in decode.
+        outcome = self._memo(msg)
         return self._check(msg) if outcome is None else outcome.check_rejection
 
-    def _outcome(self, msg: can.Message) -> _Outcome | None:
-        """The (memoised) outcome of a data frame of a DBC id with ``decode_choices=False``; ``None`` otherwise."""
-        frame_id = msg.arbitration_id
-        outcome = self._outcomes.get(frame_id)
+    def _memo(self, msg: can.Message) -> _Outcome | None:
+        """The memoised outcome of a frame equal to ``msg`` (id, flags, payload), if any."""
+        outcome = self._outcomes.get(msg.arbitration_id)
         if (outcome is not None and outcome.data == msg.data and not msg.is_extended_id
                 and outcome.error_frame == msg.is_error_frame and outcome.remote_frame == msg.is_remote_frame):
             return outcome
+        return None
+
+    def _outcome(self, msg: can.Message) -> _Outcome | None:
+        """The (memoised) outcome of a data frame of a DBC id with ``decode_choices=False``; ``None`` otherwise."""
+        outcome = self._memo(msg)
+        if outcome is not None:
+            return outcome
+        frame_id = msg.arbitration_id
         layout = self._by_id.get(frame_id)
         if layout is None or layout.unpacker is None or msg.is_extended_id:
             return None

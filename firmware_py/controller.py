@@ -47,6 +47,7 @@ WPS_FAULT_STATE = "FAULT"
 # Plain ints: IntFlag arithmetic costs microseconds per tick.
 _STATUS_FAULT = int(ids.Status.FAULT)
 _STATUS_FOLLOWING_ERROR = int(ids.Status.FOLLOWING_ERROR)
+_STATUS_ALARMS = _STATUS_FAULT | _STATUS_FOLLOWING_ERROR
 _FEEDBACK_FIRST, _FEEDBACK_LAST = ids.drive_feedback_id(1), ids.drive_feedback_id(ids.JOINT_COUNT)
 _WPS_STATUS, _EMCY, _HEARTBEAT = "wps_status", "emcy", "heartbeat"
 # Power-source faults the weld sequence handles itself (retries, restart policy).
@@ -286,23 +287,29 @@ class Controller:
             self._stop_request = None
         if not self._expect_feedback or seq.finished:
             return
-        for j, missed in enumerate(self._missed_in_row):
-            if missed >= FEEDBACK_LOSS_TICKS:
-                seq.abort(f"feedback_lost: Drive{j + 1} silent for {missed} ticks")
-                return
-        for j, word in enumerate(self.inputs.statuswords):
-            if word & _STATUS_FAULT:
-                seq.abort(f"drive_fault: Drive{j + 1} statusword 0x{word:04X}")
-                return
-            if word & _STATUS_FOLLOWING_ERROR:
-                seq.abort(f"following_error: joint {j + 1}")
-                return
-        now = self._node_clock()
-        for name, frame_id in self._node_ids:
-            seen = self._heartbeat_seen.get(frame_id)
-            if seen is not None and now - seen > self.heartbeat_timeout_s:
-                seq.abort(f"heartbeat_lost: {name}")
-                return
+        # Each check looks at all nodes at once and names the first culprit only when there is one.
+        if max(self._missed_in_row) >= FEEDBACK_LOSS_TICKS:
+            for j, missed in enumerate(self._missed_in_row):
+                if missed >= FEEDBACK_LOSS_TICKS:
+                    seq.abort(f"feedback_lost: Drive{j + 1} silent for {missed} ticks")
+                    return
+        w1, w2, w3, w4, w5, w6 = self.inputs.statuswords
+        if (w1 | w2 | w3 | w4 | w5 | w6) & _STATUS_ALARMS:
+            for j, word in enumerate(self.inputs.statuswords):
+                if word & _STATUS_FAULT:
+                    seq.abort(f"drive_fault: Drive{j + 1} statusword 0x{word:04X}")
+                    return
+                if word & _STATUS_FOLLOWING_ERROR:
+                    seq.abort(f"following_error: joint {j + 1}")
+                    return
+        seen = self._heartbeat_seen
+        if seen and self._node_clock() - min(seen.values()) > self.heartbeat_timeout_s:
+            now = self._node_clock()
+            for name, frame_id in self._node_ids:
+                last = seen.get(frame_id)
+                if last is not None and now - last > self.heartbeat_timeout_s:
+                    seq.abort(f"heartbeat_lost: {name}")
+                    return
 
     # ---- 4. send -----------------------------------------------------------------------
     def _transmit(self, msg: can.Message) -> None:

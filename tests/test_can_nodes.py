@@ -9,7 +9,7 @@ from canbus import ids
 from canbus.bus import open_bus, receive_filters
 from canbus.codec import CellCodec
 from canbus.nodes.faults import FaultKind, FaultSpec, parse_fault, parse_faults
-from canbus.nodes.nmt import NmtCommand
+from canbus.nodes.nmt import NmtCommand, due_s, reached
 from canbus.nodes.runner import build_nodes, dbc_node_name, parse_only, run_on_buses
 from weldemu.cli import main as cli_main
 from weldemu.errors import UserError
@@ -55,6 +55,15 @@ def test_parse_fault_errors_name_the_spec(text, message):
 def test_active_window():
     f = parse_fault("drive1:drop@1s+0.5s")
     assert [f.active(t) for t in (0.99, 1.0, 1.49, 1.5)] == [False, True, True, False]
+
+
+def test_due_s_is_reached_precomputed():
+    # Tick times k * 0.001 against deadlines set at other tick times, as the watchdogs use them.
+    for start in (0.0, 0.007, 1.234, 987.654):
+        for timeout in (0.004, 0.010, 0.020, 0.250):
+            due = due_s(start + timeout)
+            for k in range(int(start * 1000) - 2, int((start + timeout) * 1000) + 3):
+                assert (k * 0.001 >= due) == reached(k * 0.001, start + timeout)
 
 
 def test_parse_faults_splits_commas_and_repeats():

@@ -10,6 +10,11 @@ A node is driven by two calls, with times in seconds on the node's clock
 * ``poll(now_s) -> list[can.Message]``: timers (heartbeat, watchdogs,
   sequences) run, and every frame the node has to send is returned, in order.
 
+``receive(frame, now_s)`` is ``on_message`` for a ``ReceivedFrame``: the
+codec's verdicts on one frame, worked out once and shared by all the nodes
+that take it (the lockstep runner hands every SYNC and JointSetpoints to six
+drives). Each node still counts the rejections it meets.
+
 While a ``drop`` injection is active the node neither hears nor sends.
 """
 from __future__ import annotations
@@ -20,8 +25,8 @@ from collections.abc import Callable, Iterable
 import can
 
 from canbus import ids
-from canbus.codec import CellCodec, FrameRejected
-from canbus.crc import Reject
+from canbus.codec import CellCodec, FrameRejected, JointSetpointsFrame
+from canbus.crc import Reject, Rejection
 from canbus.nodes.faults import FaultKind, FaultSpec
 from canbus.nodes.nmt import NmtCommand, NmtSlave
 
@@ -32,11 +37,65 @@ ERR_COMMUNICATION = 0x10
 ERR_DEVICE_PROFILE = 0x20
 ERR_MANUFACTURER = 0x80
 
-Handler = Callable[[can.Message, float], None]
+Signals = dict[str, object]
+
+
+class ReceivedFrame:
+    """One received frame and the codec's verdicts on it, each worked out once (see the module docstring).
+
+    ``rejection`` is ``CellCodec.check``'s. ``signals`` and ``setpoints``
+    decode on first use; a receiver passes its ``rejected`` counter, which
+    counts the frame if the decoder rejects it (the result is then ``None``).
+    Decoded values are shared by the receivers: read only.
+    """
+
+    __slots__ = ("msg", "codec", "frame_id", "rejection", "_signals", "_setpoints")
+
+    def __init__(self, msg: can.Message, codec: CellCodec) -> None:
+        self.msg = msg
+        self.codec = codec
+        self.frame_id = msg.arbitration_id
+        self.rejection = codec.check(msg)
+        self._signals: tuple[Signals | None, Rejection | None] | None = None
+        self._setpoints: tuple[JointSetpointsFrame | None, Rejection | None] | None = None
+
+    def signals(self, rejected: collections.Counter[Reject]) -> Signals | None:
+        """Raw signal values (``decode(msg, decode_choices=False)``); ``None`` if rejected."""
+        if self._signals is None:
+            self._signals = _verdict(lambda msg: self.codec.decode(msg, decode_choices=False)[1], self.msg)
+        signals, rejection = self._signals
+        if rejection is not None:
+            rejected[rejection.reason] += 1
+        return signals
+
+    def setpoints(self, rejected: collections.Counter[Reject]) -> JointSetpointsFrame | None:
+        """``decode_joint_setpoints(msg)``; ``None`` if rejected."""
+        if self._setpoints is None:
+            self._setpoints = _verdict(self.codec.decode_joint_setpoints, self.msg)
+        setpoints, rejection = self._setpoints
+        if rejection is not None:
+            rejected[rejection.reason] += 1
+        return setpoints
+
+
+def _verdict(decode: Callable[[can.Message], object], msg: can.Message) -> tuple[object, Rejection | None]:
+    try:
+        return decode(msg), None
+    except FrameRejected as exc:
+        return None, exc.rejection
+
+
+Handler = Callable[[ReceivedFrame, float], None]
 
 
 class CanNode:
     """Base of the emulated drive and power source (see the module docstring)."""
+
+    # Slots in the node classes: a node has ~40 attributes, beyond the 30 keys of
+    # CPython's shared instance dicts, above which every attribute access and
+    # method call on it runs unspecialised (~1.5x slower).
+    __slots__ = ("name", "node_id", "codec", "faults", "nmt", "rejected", "ignored", "_out", "_handlers",
+                 "_emcy_name", "_heartbeat_name", "_drops")
 
     def __init__(self, name: str, node_id: int, codec: CellCodec, faults: Iterable[FaultSpec] = (),
                  heartbeat_period_s: float = 0.1) -> None:
@@ -47,7 +106,7 @@ class CanNode:
         self.nmt = NmtSlave(node_id, heartbeat_period_s)
         self.rejected: collections.Counter[Reject] = collections.Counter()
         self.ignored = 0
-        self._out: list[can.Message] = []
+        self._out: list[can.Message] = []        # frames for the next poll to return (subclasses append)
         self._handlers: dict[int, Handler] = {ids.NMT_ID: self._on_nmt}
         self._emcy_name = codec.db.get_message_by_frame_id(ids.emcy_id(node_id)).name
         self._heartbeat_name = codec.db.get_message_by_frame_id(ids.heartbeat_id(node_id)).name
@@ -56,21 +115,25 @@ class CanNode:
     # -- the two entry points ---------------------------------------------
     def on_message(self, msg: can.Message, now_s: float) -> None:
         """Take one received frame (see the module docstring)."""
-        if self._dropped(now_s):
+        self.receive(ReceivedFrame(msg, self.codec), now_s)
+
+    def receive(self, frame: ReceivedFrame, now_s: float) -> None:
+        """Take one received frame whose verdicts other receivers may share (see the module docstring)."""
+        if self._drops and self._dropped(now_s):
             return
-        rejection = self.codec.check(msg)
+        rejection = frame.rejection
         if rejection is not None:
             self.rejected[rejection.reason] += 1
             return
-        handler = self._handlers.get(msg.arbitration_id)
+        handler = self._handlers.get(frame.frame_id)
         if handler is None:
             self.ignored += 1
             return
-        handler(msg, now_s)
+        handler(frame, now_s)
 
     def poll(self, now_s: float) -> list[can.Message]:
         """Run the timers and return the frames to send now."""
-        if self._dropped(now_s):
+        if self._drops and self._dropped(now_s):
             self._out.clear()
             return []
         state = self.nmt.heartbeat(now_s)
@@ -93,14 +156,6 @@ class CanNode:
         """NMT left OPERATIONAL: bring the application to a safe state."""
         raise NotImplementedError
 
-    def _decode(self, msg: can.Message) -> dict[str, object] | None:
-        """Signals of ``msg`` as raw numbers; a rejected frame is counted and gives ``None``."""
-        try:
-            return self.codec.decode(msg, decode_choices=False)[1]
-        except FrameRejected as exc:
-            self.rejected[exc.rejection.reason] += 1
-            return None
-
     def _emcy(self, error_code: int, error_register: int, info: int = 0) -> None:
         """Queue an EMCY frame (CiA 301: only in PRE_OPERATIONAL or OPERATIONAL)."""
         if self.nmt.emcy_allowed:
@@ -108,15 +163,13 @@ class CanNode:
                 "EMCY_ErrorCode": error_code, "EMCY_ErrorRegister": error_register,
                 "EMCY_Info": info & ((1 << 40) - 1)}))
 
-    def _send(self, msg: can.Message) -> None:
-        self._out.append(msg)
-
     def _dropped(self, now_s: float) -> bool:
-        return bool(self._drops) and any(f.active(now_s) for f in self._drops)
+        """Whether a ``drop`` injection acts (callers test ``self._drops`` first: usually empty)."""
+        return any(f.active(now_s) for f in self._drops)
 
     # -- NMT ----------------------------------------------------------------
-    def _on_nmt(self, msg: can.Message, now_s: float) -> None:
-        signals = self._decode(msg)
+    def _on_nmt(self, frame: ReceivedFrame, now_s: float) -> None:
+        signals = frame.signals(self.rejected)
         if signals is None:
             return
         was_operational = self.nmt.operational

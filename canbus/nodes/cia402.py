@@ -50,6 +50,11 @@ class Cia402State(enum.Enum):
     FAULT_REACTION_ACTIVE = "fault reaction active"
     FAULT = "fault"
 
+    # Members are singletons compared by identity, so the identity hash is
+    # consistent; Enum's own __hash__ is a Python call, ~4x slower in the
+    # per-SYNC dict and set lookups.
+    __hash__ = object.__hash__
+
 
 class Command(enum.Enum):
     """CiA 402 device-control commands carried by the control bits."""
@@ -61,43 +66,53 @@ class Command(enum.Enum):
     ENABLE_OPERATION = "enable operation"
 
 
-S = Cia402State
+# Module-level names for the per-SYNC code: looking an enum member up on its
+# class costs ~70 ns in CPython 3.11 (the enum metaclass's __getattr__ slows
+# every class attribute lookup).
+SWITCH_ON_DISABLED = Cia402State.SWITCH_ON_DISABLED
+READY_TO_SWITCH_ON = Cia402State.READY_TO_SWITCH_ON
+SWITCHED_ON = Cia402State.SWITCHED_ON
+OPERATION_ENABLED = Cia402State.OPERATION_ENABLED
+QUICK_STOP_ACTIVE = Cia402State.QUICK_STOP_ACTIVE
+FAULT_REACTION_ACTIVE = Cia402State.FAULT_REACTION_ACTIVE
+FAULT = Cia402State.FAULT
+
 #: Statusword state bits (0..6) per state, CiA 402 table "state coding".
 #: Bit 4 (voltage enabled) is set while the power stage is energised;
 #: bit 5 (quick stop, active low) is 1 in the three normal powered states.
 STATE_BITS: dict[Cia402State, Status] = {
-    S.SWITCH_ON_DISABLED: Status.SWITCH_ON_DISABLED,
-    S.READY_TO_SWITCH_ON: Status.READY_TO_SWITCH_ON | Status.QUICK_STOP | Status.VOLTAGE_ENABLED,
-    S.SWITCHED_ON: Status.READY_TO_SWITCH_ON | Status.SWITCHED_ON | Status.QUICK_STOP | Status.VOLTAGE_ENABLED,
-    S.OPERATION_ENABLED: (Status.READY_TO_SWITCH_ON | Status.SWITCHED_ON | Status.OPERATION_ENABLED
-                          | Status.QUICK_STOP | Status.VOLTAGE_ENABLED),
-    S.QUICK_STOP_ACTIVE: (Status.READY_TO_SWITCH_ON | Status.SWITCHED_ON | Status.OPERATION_ENABLED
-                          | Status.VOLTAGE_ENABLED),
-    S.FAULT_REACTION_ACTIVE: (Status.READY_TO_SWITCH_ON | Status.SWITCHED_ON | Status.OPERATION_ENABLED
-                              | Status.FAULT | Status.VOLTAGE_ENABLED),
-    S.FAULT: Status.FAULT,
+    SWITCH_ON_DISABLED: Status.SWITCH_ON_DISABLED,
+    READY_TO_SWITCH_ON: Status.READY_TO_SWITCH_ON | Status.QUICK_STOP | Status.VOLTAGE_ENABLED,
+    SWITCHED_ON: Status.READY_TO_SWITCH_ON | Status.SWITCHED_ON | Status.QUICK_STOP | Status.VOLTAGE_ENABLED,
+    OPERATION_ENABLED: (Status.READY_TO_SWITCH_ON | Status.SWITCHED_ON | Status.OPERATION_ENABLED
+                        | Status.QUICK_STOP | Status.VOLTAGE_ENABLED),
+    QUICK_STOP_ACTIVE: (Status.READY_TO_SWITCH_ON | Status.SWITCHED_ON | Status.OPERATION_ENABLED
+                        | Status.VOLTAGE_ENABLED),
+    FAULT_REACTION_ACTIVE: (Status.READY_TO_SWITCH_ON | Status.SWITCHED_ON | Status.OPERATION_ENABLED
+                            | Status.FAULT | Status.VOLTAGE_ENABLED),
+    FAULT: Status.FAULT,
 }
 
 #: States in which the servo loop follows the target.
-FOLLOWING_STATES = frozenset({S.OPERATION_ENABLED})
+FOLLOWING_STATES = frozenset({OPERATION_ENABLED})
 #: States in which the axis decelerates on the quick-stop ramp.
-BRAKING_STATES = frozenset({S.QUICK_STOP_ACTIVE, S.FAULT_REACTION_ACTIVE})
+BRAKING_STATES = frozenset({QUICK_STOP_ACTIVE, FAULT_REACTION_ACTIVE})
 
 _TRANSITIONS: dict[tuple[Cia402State, Command], Cia402State] = {
-    (S.SWITCH_ON_DISABLED, Command.SHUTDOWN): S.READY_TO_SWITCH_ON,
-    (S.READY_TO_SWITCH_ON, Command.SWITCH_ON): S.SWITCHED_ON,
-    (S.READY_TO_SWITCH_ON, Command.ENABLE_OPERATION): S.SWITCHED_ON,
-    (S.READY_TO_SWITCH_ON, Command.DISABLE_VOLTAGE): S.SWITCH_ON_DISABLED,
-    (S.READY_TO_SWITCH_ON, Command.QUICK_STOP): S.SWITCH_ON_DISABLED,
-    (S.SWITCHED_ON, Command.ENABLE_OPERATION): S.OPERATION_ENABLED,
-    (S.SWITCHED_ON, Command.SHUTDOWN): S.READY_TO_SWITCH_ON,
-    (S.SWITCHED_ON, Command.DISABLE_VOLTAGE): S.SWITCH_ON_DISABLED,
-    (S.SWITCHED_ON, Command.QUICK_STOP): S.SWITCH_ON_DISABLED,
-    (S.OPERATION_ENABLED, Command.SWITCH_ON): S.SWITCHED_ON,
-    (S.OPERATION_ENABLED, Command.SHUTDOWN): S.READY_TO_SWITCH_ON,
-    (S.OPERATION_ENABLED, Command.DISABLE_VOLTAGE): S.SWITCH_ON_DISABLED,
-    (S.OPERATION_ENABLED, Command.QUICK_STOP): S.QUICK_STOP_ACTIVE,
-    (S.QUICK_STOP_ACTIVE, Command.DISABLE_VOLTAGE): S.SWITCH_ON_DISABLED,
+    (SWITCH_ON_DISABLED, Command.SHUTDOWN): READY_TO_SWITCH_ON,
+    (READY_TO_SWITCH_ON, Command.SWITCH_ON): SWITCHED_ON,
+    (READY_TO_SWITCH_ON, Command.ENABLE_OPERATION): SWITCHED_ON,
+    (READY_TO_SWITCH_ON, Command.DISABLE_VOLTAGE): SWITCH_ON_DISABLED,
+    (READY_TO_SWITCH_ON, Command.QUICK_STOP): SWITCH_ON_DISABLED,
+    (SWITCHED_ON, Command.ENABLE_OPERATION): OPERATION_ENABLED,
+    (SWITCHED_ON, Command.SHUTDOWN): READY_TO_SWITCH_ON,
+    (SWITCHED_ON, Command.DISABLE_VOLTAGE): SWITCH_ON_DISABLED,
+    (SWITCHED_ON, Command.QUICK_STOP): SWITCH_ON_DISABLED,
+    (OPERATION_ENABLED, Command.SWITCH_ON): SWITCHED_ON,
+    (OPERATION_ENABLED, Command.SHUTDOWN): READY_TO_SWITCH_ON,
+    (OPERATION_ENABLED, Command.DISABLE_VOLTAGE): SWITCH_ON_DISABLED,
+    (OPERATION_ENABLED, Command.QUICK_STOP): QUICK_STOP_ACTIVE,
+    (QUICK_STOP_ACTIVE, Command.DISABLE_VOLTAGE): SWITCH_ON_DISABLED,
 }
 
 
@@ -107,6 +122,7 @@ _QUICK_STOP = int(Ctrl.QUICK_STOP)
 _SWITCH_ON = int(Ctrl.SWITCH_ON)
 _ENABLE_OPERATION = int(Ctrl.ENABLE_OPERATION)
 _FAULT_RESET = int(Ctrl.FAULT_RESET)
+_COMMAND_BITS = _SWITCH_ON | _ENABLE_VOLTAGE | _QUICK_STOP | _ENABLE_OPERATION
 
 
 def decode_command(ctrl: int) -> Command:
@@ -122,48 +138,56 @@ def decode_command(ctrl: int) -> Command:
     return Command.ENABLE_OPERATION
 
 
+#: Per state, the state after each value of the command bits (SP_Ctrl & 0x0F):
+#: one lookup per evaluated controlword.
+_NEXT_STATE: dict[Cia402State, tuple[Cia402State, ...]] = {
+    state: tuple(_TRANSITIONS.get((state, decode_command(bits)), state) for bits in range(_COMMAND_BITS + 1))
+    for state in Cia402State}
+
+
 class Cia402Machine:
     """The state and the last control bits (for the fault-reset edge)."""
 
     def __init__(self) -> None:
-        self.state = S.SWITCH_ON_DISABLED
+        self.state = SWITCH_ON_DISABLED
         self._fault_reset_level = False
 
     def reset(self) -> None:
         """Back to SWITCH_ON_DISABLED (NMT reset node)."""
-        self.state = S.SWITCH_ON_DISABLED
+        self.state = SWITCH_ON_DISABLED
         self._fault_reset_level = False
 
     def apply(self, ctrl: int) -> Cia402State:
         """Evaluate control bits ``ctrl``: at most one transition; returns the new state."""
-        level = bool(ctrl & _FAULT_RESET)
+        level = (ctrl & _FAULT_RESET) != 0
         rising = level and not self._fault_reset_level
         self._fault_reset_level = level
-        if self.state is S.FAULT:
+        state = self.state
+        if state is FAULT:
             if rising:
-                self.state = S.SWITCH_ON_DISABLED
-        elif self.state is not S.FAULT_REACTION_ACTIVE:
-            self.state = _TRANSITIONS.get((self.state, decode_command(ctrl)), self.state)
+                self.state = SWITCH_ON_DISABLED
+        elif state is not FAULT_REACTION_ACTIVE:
+            self.state = _NEXT_STATE[state][ctrl & _COMMAND_BITS]
         return self.state
 
     def quick_stop(self) -> None:
         """Internal quick stop (setpoint/SYNC timeout): 11 from OPERATION_ENABLED, else 7/10."""
-        if self.state is S.OPERATION_ENABLED:
-            self.state = S.QUICK_STOP_ACTIVE
-        elif self.state in (S.READY_TO_SWITCH_ON, S.SWITCHED_ON):
-            self.state = S.SWITCH_ON_DISABLED
+        if self.state is OPERATION_ENABLED:
+            self.state = QUICK_STOP_ACTIVE
+        elif self.state in (READY_TO_SWITCH_ON, SWITCHED_ON):
+            self.state = SWITCH_ON_DISABLED
 
     def fault(self) -> None:
         """A fault was detected (13): FAULT_REACTION_ACTIVE unless already faulted."""
-        if self.state not in (S.FAULT, S.FAULT_REACTION_ACTIVE):
-            self.state = S.FAULT_REACTION_ACTIVE
+        if self.state not in (FAULT, FAULT_REACTION_ACTIVE):
+            self.state = FAULT_REACTION_ACTIVE
 
     def stopped(self) -> None:
         """The axis has come to rest: ends QUICK_STOP_ACTIVE (12) and FAULT_REACTION_ACTIVE (14)."""
-        if self.state is S.QUICK_STOP_ACTIVE:
-            self.state = S.SWITCH_ON_DISABLED
-        elif self.state is S.FAULT_REACTION_ACTIVE:
-            self.state = S.FAULT
+        if self.state is QUICK_STOP_ACTIVE:
+            self.state = SWITCH_ON_DISABLED
+        elif self.state is FAULT_REACTION_ACTIVE:
+            self.state = FAULT
 
     @property
     def state_bits(self) -> Status:

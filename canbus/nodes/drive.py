@@ -62,13 +62,15 @@ import can
 import numpy as np
 
 from canbus import ids
-from canbus.codec import CellCodec, FrameRejected
+from canbus.codec import CellCodec
 from canbus.crc import AliveCounter
 from canbus.ids import Status
-from canbus.nodes.base import ERR_COMMUNICATION, ERR_DEVICE_PROFILE, ERR_GENERIC, ERR_MANUFACTURER, CanNode
-from canbus.nodes.cia402 import BRAKING_STATES, STATE_BITS, Cia402Machine, Cia402State
+from canbus.nodes.base import (ERR_COMMUNICATION, ERR_DEVICE_PROFILE, ERR_GENERIC, ERR_MANUFACTURER, CanNode,
+                               ReceivedFrame)
+from canbus.nodes.cia402 import (BRAKING_STATES, FAULT, OPERATION_ENABLED, QUICK_STOP_ACTIVE, STATE_BITS,
+                                 Cia402Machine, Cia402State)
 from canbus.nodes.faults import FaultKind, FaultSpec
-from canbus.nodes.nmt import reached
+from canbus.nodes.nmt import due_s, reached
 from canbus.nodes.servo import ServoLimits, ServoModel
 
 EMCY_NO_ERROR = 0x0000
@@ -131,12 +133,22 @@ def _urad(value_rad: float) -> int:
 class DriveNode(CanNode):
     """The emulated drive of ``joint`` (1..6); see the module docstring."""
 
+    __slots__ = ("joint", "config", "_index", "_jump_max_rad", "_quick_stop_rad_s2", "_initial_position_rad",
+                 "_sp_counter", "_noise", "_bias", "_freeze", "missed_setpoints",
+                 # state of the application (_reset_application)
+                 "machine", "servo", "_rng", "_pending", "target_rad", "_target_prev_rad", "_warning", "_fe_count",
+                 "_setpoint_due_s", "_sync_due_s", "_heartbeat_due_s", "_model_s", "_active_errors",
+                 "_frozen_frame", "_last_feedback")
+
     def __init__(self, joint: int, codec: CellCodec, config: DriveConfig | None = None,
                  faults: Iterable[FaultSpec] = (), initial_position_rad: float = 0.0) -> None:
         cfg = config or DriveConfig()
         super().__init__(f"drive{joint}", ids.drive_node_id(joint), codec, faults, cfg.heartbeat_period_s)
         self.joint = joint
         self.config = cfg
+        self._index = joint - 1          # of the joint's fields in JointSetpoints
+        self._jump_max_rad = cfg.servo.velocity_max_rad_s * cfg.cycle_s + cfg.jump_margin_rad
+        self._quick_stop_rad_s2 = cfg.quick_stop_rad_s2
         self._initial_position_rad = initial_position_rad
         self._sp_counter = AliveCounter(max_delta=2)
         self._noise = tuple(f for f in self.faults if f.kind is FaultKind.NOISE)
@@ -152,19 +164,21 @@ class DriveNode(CanNode):
 
     # -- state -------------------------------------------------------------
     def _reset_application(self, now_s: float) -> None:
+        cfg = self.config
         self.machine = Cia402Machine()
-        self.servo = ServoModel(self.config.servo, self.config.cycle_s, self._initial_position_rad)
-        self._rng = np.random.default_rng(self.config.seed + self.node_id)
+        self.servo = ServoModel(cfg.servo, cfg.cycle_s, self._initial_position_rad)
+        self._rng = np.random.default_rng(cfg.seed + self.node_id)
         self._sp_counter.reset()
         self._pending: tuple[int, float, int] | None = None     # (counter, target, ctrl)
         self.target_rad = self._initial_position_rad
         self._target_prev_rad = self._initial_position_rad
         self._warning = False
         self._fe_count = 0
-        self._last_latch_s = now_s
-        self._last_sync_s = now_s
+        # Watchdog deadlines as due_s times, set when the watched frame arrives.
+        self._setpoint_due_s = due_s(now_s + cfg.setpoint_timeout_s)
+        self._sync_due_s = due_s(now_s + cfg.sync_timeout_s)
+        self._heartbeat_due_s = math.inf        # armed by the first controller heartbeat
         self._model_s = now_s
-        self._last_heartbeat_s: float | None = None
         self._active_errors: set[int] = set()
         self._frozen_frame: can.Message | None = None
         self._last_feedback: can.Message | None = None
@@ -183,16 +197,15 @@ class DriveNode(CanNode):
         """Statusword (object 0x6041) of the present state, as sent at the last SYNC."""
         state = self.machine.state
         word = _STATE_WORD[state] | _REMOTE
-        error = self.target_rad - self.servo.position_rad
         if self._warning:
             word |= _WARNING
         if self._fe_count:
             word |= _FOLLOWING_ERROR
-        if state is Cia402State.OPERATION_ENABLED:
+        if state is OPERATION_ENABLED:
             word |= _DRIVE_FOLLOWS_COMMAND
-            if abs(error) <= self.config.target_window_rad:
+            if abs(self.target_rad - self.servo.position_rad) <= self.config.target_window_rad:
                 word |= _TARGET_REACHED
-        elif state is Cia402State.QUICK_STOP_ACTIVE and self.servo.stationary:
+        elif state is QUICK_STOP_ACTIVE and self.servo.stationary:
             word |= _TARGET_REACHED
         return word
 
@@ -204,8 +217,6 @@ class DriveNode(CanNode):
         self._emcy(code, _REGISTER[code], _urad(value_rad) | (counter & 0xFF) << 32)
 
     def _clear(self, codes: Iterable[int]) -> None:
-        if not self._active_errors:     # the usual case, at every SYNC
-            return
         cleared = self._active_errors.intersection(codes)
         if cleared:
             self._active_errors.difference_update(cleared)
@@ -220,46 +231,46 @@ class DriveNode(CanNode):
 
     # -- frames ------------------------------------------------------------
     def _frozen(self, now_s: float) -> bool:
-        return bool(self._freeze) and any(f.active(now_s) for f in self._freeze)
+        """Whether a ``freeze`` injection acts (callers test ``self._freeze`` first: usually empty)."""
+        return any(f.active(now_s) for f in self._freeze)
 
-    def _on_setpoints(self, msg: can.Message, now_s: float) -> None:
-        if not self.nmt.operational or self._frozen(now_s):
+    def _on_setpoints(self, frame: ReceivedFrame, now_s: float) -> None:
+        if not self.nmt.operational or (self._freeze and self._frozen(now_s)):
             return
-        try:
-            frame = self.codec.decode_joint_setpoints(msg)
-        except FrameRejected as exc:
-            self.rejected[exc.rejection.reason] += 1
+        setpoints = frame.setpoints(self.rejected)
+        if setpoints is None:
             return
-        rejection = self._sp_counter.check(int(frame.counter))
+        rejection = self._sp_counter.check(setpoints.counter)
         if rejection is not None:
             self.rejected[rejection.reason] += 1
             return
-        j = self.joint - 1
-        self._pending = (int(frame.counter), float(frame.positions_rad[j]), int(frame.ctrl[j]))
+        j = self._index
+        self._pending = (setpoints.counter, setpoints.positions_rad[j], setpoints.ctrl[j])
 
-    def _on_controller_heartbeat(self, msg: can.Message, now_s: float) -> None:
-        if self._frozen(now_s) or self._decode(msg) is None:
+    def _on_controller_heartbeat(self, frame: ReceivedFrame, now_s: float) -> None:
+        if (self._freeze and self._frozen(now_s)) or frame.signals(self.rejected) is None:
             return
-        self._last_heartbeat_s = now_s
+        self._heartbeat_due_s = due_s(now_s + self.config.heartbeat_timeout_s)
         self._clear((EMCY_HEARTBEAT_LOST,))
 
-    def _on_sync(self, msg: can.Message, now_s: float) -> None:
+    def _on_sync(self, frame: ReceivedFrame, now_s: float) -> None:
         if not self.nmt.operational:
             return
-        signals = self._decode(msg)
+        signals = frame.signals(self.rejected)
         if signals is None:
             return
-        if self._frozen(now_s):
+        if self._freeze and self._frozen(now_s):
             if self._frozen_frame is None:
                 self._frozen_frame = self._last_feedback
             if self._frozen_frame is not None:
-                self._send(self._frozen_frame)
+                self._out.append(self._frozen_frame)
             return
         self._frozen_frame = None
-        counter = int(signals["SYNC_Counter"])
-        self._last_sync_s = now_s
+        counter = signals["SYNC_Counter"]
+        self._sync_due_s = due_s(now_s + self.config.sync_timeout_s)
         self._model_s = now_s
-        self._clear((EMCY_SYNC_TIMEOUT,))
+        if self._active_errors:     # usually none: no call at every SYNC
+            self._clear((EMCY_SYNC_TIMEOUT,))
         self._latch(counter, now_s)
         self._check(counter)
         self._answer(counter, now_s)
@@ -274,15 +285,16 @@ class DriveNode(CanNode):
             return
         _, self.target_rad, ctrl = pending
         self._warning = False
-        self._last_latch_s = now_s
-        self._clear((EMCY_RPDO_TIMEOUT,))
+        self._setpoint_due_s = due_s(now_s + self.config.setpoint_timeout_s)
+        if self._active_errors:
+            self._clear((EMCY_RPDO_TIMEOUT,))
         before = self.machine.state
         after = self.machine.apply(ctrl)
-        if before is Cia402State.FAULT and after is not before:
+        if before is FAULT and after is not before:
             self._clear((EMCY_FOLLOWING_ERROR, EMCY_POSITION_LIMIT, EMCY_VELOCITY_LIMIT))
 
     def _check(self, counter: int) -> None:
-        if self.machine.state is not Cia402State.OPERATION_ENABLED:
+        if self.machine.state is not OPERATION_ENABLED:
             self._fe_count = 0
             return
         cfg = self.config
@@ -291,7 +303,7 @@ class DriveNode(CanNode):
             self._fault(EMCY_POSITION_LIMIT, target, counter)
             return
         jump = target - self._target_prev_rad
-        if abs(jump) > cfg.servo.velocity_max_rad_s * cfg.cycle_s + cfg.jump_margin_rad:
+        if abs(jump) > self._jump_max_rad:
             self._fault(EMCY_VELOCITY_LIMIT, jump, counter)
             return
         error = target - self.servo.position_rad
@@ -300,50 +312,50 @@ class DriveNode(CanNode):
             self._fault(EMCY_FOLLOWING_ERROR, error, counter)
 
     def _answer(self, counter: int, now_s: float) -> None:
-        reported = self.servo.position_rad
+        position = self.servo.position_rad
+        reported = position
         for f in self._bias:
             if f.active(now_s):
                 reported += f.value
         for f in self._noise:
             if f.active(now_s):
                 reported += f.value * self._rng.standard_normal()
-        error = self.target_rad - self.servo.position_rad
         self._last_feedback = self.codec.encode_drive_feedback(
-            self.joint, reported, self.statusword(), counter, error)
-        self._send(self._last_feedback)
+            self.joint, reported, self.statusword(), counter, self.target_rad - position)
+        self._out.append(self._last_feedback)
 
     def _step(self) -> None:
         state = self.machine.state
-        if state is Cia402State.OPERATION_ENABLED:
-            velocity = (self.target_rad - self._target_prev_rad) / self.config.cycle_s
-            self.servo.step(self.target_rad, velocity)
-            self._target_prev_rad = self.target_rad
+        servo = self.servo
+        if state is OPERATION_ENABLED:
+            target = self.target_rad
+            servo.step(target, (target - self._target_prev_rad) / self.config.cycle_s)
+            self._target_prev_rad = target
             return
         if state in BRAKING_STATES:
-            self.servo.brake(self.config.quick_stop_rad_s2)
-            if self.servo.stationary:
+            servo.brake(self._quick_stop_rad_s2)
+            if servo.stationary:
                 self.machine.stopped()
         else:
-            self.servo.hold()
+            servo.hold()
         # Not following: the next enable starts from where the axis is.
-        self._target_prev_rad = self.servo.position_rad
+        self._target_prev_rad = servo.position_rad
 
     # -- timers --------------------------------------------------------------
     def _tick(self, now_s: float) -> None:
-        if self._frozen(now_s):
+        if self._freeze and self._frozen(now_s):
             return
-        cfg = self.config
-        if self.nmt.operational and self.machine.state is Cia402State.OPERATION_ENABLED:
-            if reached(now_s, self._last_sync_s + cfg.sync_timeout_s):
+        if self.machine.state is OPERATION_ENABLED and self.nmt.operational:
+            if now_s >= self._sync_due_s:
                 self._raise(EMCY_SYNC_TIMEOUT)
                 self.machine.quick_stop()
-            elif reached(now_s, self._last_latch_s + cfg.setpoint_timeout_s):
+            elif now_s >= self._setpoint_due_s:
                 self._raise(EMCY_RPDO_TIMEOUT)
                 self.machine.quick_stop()
-        if self._last_heartbeat_s is not None and reached(now_s, self._last_heartbeat_s + cfg.heartbeat_timeout_s):
+        if now_s >= self._heartbeat_due_s:
             # The cause persists until heartbeats return: a fault reset does not stick.
             self._fault(EMCY_HEARTBEAT_LOST)
-        if self.machine.state in BRAKING_STATES and reached(now_s, self._last_sync_s + cfg.sync_timeout_s):
+        if self.machine.state in BRAKING_STATES and now_s >= self._sync_due_s:
             self._free_run(now_s)
 
     def _free_run(self, now_s: float) -> None:
@@ -354,5 +366,5 @@ class DriveNode(CanNode):
 
     def _left_operational(self, now_s: float) -> None:
         self.machine.quick_stop()
-        self._last_sync_s = now_s
+        self._sync_due_s = due_s(now_s + self.config.sync_timeout_s)
         self._model_s = now_s

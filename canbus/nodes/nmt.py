@@ -23,6 +23,15 @@ def reached(now_s: float, deadline_s: float) -> bool:
     return now_s >= deadline_s - TIME_EPS_S
 
 
+def due_s(deadline_s: float) -> float:
+    """The time from which ``deadline_s`` counts as reached: ``now_s >= due_s(d)`` is ``reached(now_s, d)``.
+
+    For deadlines tested at every poll: computed once when they are set, they
+    cost one comparison a poll.
+    """
+    return deadline_s - TIME_EPS_S
+
+
 class NmtState(enum.IntEnum):
     """Heartbeat state byte (values of the DBC's HB_State table)."""
 
@@ -51,8 +60,20 @@ _NEXT_STATE = {
 }
 
 
+# Module-level names: looking an enum member up on its class costs ~70 ns in CPython 3.11
+# (the enum metaclass's __getattr__ slows every class attribute lookup).
+_BOOTUP = NmtState.BOOTUP
+_OPERATIONAL = NmtState.OPERATIONAL
+_PRE_OPERATIONAL = NmtState.PRE_OPERATIONAL
+
+
 class NmtSlave:
-    """NMT state of node ``node_id`` and the schedule of its heartbeats."""
+    """NMT state of node ``node_id`` and the schedule of its heartbeats.
+
+    ``operational`` (PDOs are processed and sent) and ``emcy_allowed`` (EMCY
+    may be sent: PRE_OPERATIONAL or OPERATIONAL) are plain attributes kept
+    with ``state``: nodes read them for every frame.
+    """
 
     def __init__(self, node_id: int, heartbeat_period_s: float = 0.1) -> None:
         if not heartbeat_period_s > 0:
@@ -62,23 +83,25 @@ class NmtSlave:
         self.state = NmtState.BOOTUP
         self._boot_s = 0.0
         self._beats = 0
+        self._beat_due_s = 0.0      # due_s of the next heartbeat
 
     @property
-    def operational(self) -> bool:
-        """Whether PDOs are processed and sent."""
-        return self.state is NmtState.OPERATIONAL
+    def state(self) -> NmtState:
+        """NMT state."""
+        return self._state
 
-    @property
-    def emcy_allowed(self) -> bool:
-        """Whether EMCY may be sent (PRE_OPERATIONAL or OPERATIONAL)."""
-        return self.state in (NmtState.PRE_OPERATIONAL, NmtState.OPERATIONAL)
+    @state.setter
+    def state(self, state: NmtState) -> None:
+        self._state = state
+        self.operational = state is _OPERATIONAL
+        self.emcy_allowed = state is _PRE_OPERATIONAL or state is _OPERATIONAL
 
     def command(self, command: int, node_id: int) -> NmtCommand | None:
         """Execute an NMT frame; returns the command if it addressed this node and is known.
 
         Commands are ignored before the boot-up message has been sent.
         """
-        if node_id not in (0, self.node_id) or self.state is NmtState.BOOTUP:
+        if node_id not in (0, self.node_id) or self._state is _BOOTUP:
             return None
         try:
             cmd = NmtCommand(command)
@@ -89,13 +112,18 @@ class NmtSlave:
 
     def heartbeat(self, now_s: float) -> NmtState | None:
         """The state byte to send now (boot-up, or a due heartbeat), else ``None``."""
-        if self.state is NmtState.BOOTUP:
-            self.state = NmtState.PRE_OPERATIONAL
+        if self._state is _BOOTUP:
+            self.state = _PRE_OPERATIONAL
             self._boot_s = now_s
             self._beats = 0
-            return NmtState.BOOTUP
-        if reached(now_s, self._boot_s + (self._beats + 1) * self.heartbeat_period_s):
+            self._schedule_beat()
+            return _BOOTUP
+        if now_s >= self._beat_due_s:
             # After a stall, send one heartbeat and rejoin the grid (no burst).
             self._beats = int((now_s - self._boot_s + TIME_EPS_S) // self.heartbeat_period_s)
-            return self.state
+            self._schedule_beat()
+            return self._state
         return None
+
+    def _schedule_beat(self) -> None:
+        self._beat_due_s = due_s(self._boot_s + (self._beats + 1) * self.heartbeat_period_s)

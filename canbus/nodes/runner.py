@@ -2,12 +2,14 @@
 
 * ``LockstepRunner(bus, nodes).step(now_s)``: the controller's loop calls it
   once per tick with the emulated time. Every frame waiting on ``bus`` is
-  given (``on_message``, in arrival order) to every node whose receive
+  given (``receive``, in arrival order) to every node whose receive
   filters admit it, as on the real bus where each node has its own socket
   with the filters of ``canbus.bus.receive_filters`` (``filtered=False``:
-  every node gets every frame, for tests of a node's own checks); then every
-  node is polled and its frames are sent on ``bus``. No wall clock, no
-  threads: the same inputs give the same frames.
+  every node gets every frame, for tests of a node's own checks); the
+  codec's verdicts on a frame are worked out once for all its receivers
+  (``base.ReceivedFrame``). Then every node is polled and its frames are
+  sent on ``bus``. No wall clock, no threads: the same inputs give the same
+  frames.
 * ``run_on_buses(nodes, open_bus, stop)``: one thread and one bus object per
   node (on socketcan: one socket with kernel filters for the node's ids). A
   thread waits for a frame at most ``poll_period_s``, hands it to its node
@@ -28,7 +30,7 @@ import can
 
 from canbus.bus import STANDARD_ID_MASK, receive_filters
 from canbus.codec import CellCodec
-from canbus.nodes.base import CanNode
+from canbus.nodes.base import CanNode, ReceivedFrame
 from canbus.nodes.drive import DriveConfig, DriveNode
 from canbus.nodes.faults import DRIVE_NAMES, NODE_NAMES, WPS_NAME, FaultSpec, faults_for
 from canbus.nodes.wps import WpsConfig, WpsNode
@@ -103,14 +105,19 @@ class LockstepRunner:
 
     def step(self, now_s: float) -> list[can.Message]:
         """Deliver every waiting frame, poll every node, send and return their frames."""
-        while (msg := self.bus.recv(timeout=0)) is not None:
+        bus = self.bus
+        while (msg := bus.recv(timeout=0)) is not None:
+            frame = None
             for node in self._receivers(msg):
-                node.on_message(msg, now_s)
+                if frame is None or frame.codec is not node.codec:     # one, when the nodes share a codec
+                    frame = ReceivedFrame(msg, node.codec)
+                node.receive(frame, now_s)
         sent: list[can.Message] = []
         for node in self.nodes:
-            for out in node.poll(now_s):
-                self.bus.send(out)
-                sent.append(out)
+            out = node.poll(now_s)
+            for msg in out:
+                bus.send(msg)
+            sent += out
         return sent
 
 

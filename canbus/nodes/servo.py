@@ -102,16 +102,44 @@ class ServoModel:
 
     def step(self, target_rad: float, target_velocity_rad_s: float = 0.0) -> None:
         """Advance one cycle following ``target_rad`` (position loop, limits)."""
+        # One method per cycle, min()/max() written out (same results: max first,
+        # then min): a call costs ~0.1 us, and this runs per axis per SYNC.
         lim = self.limits
         dt = self.cycle_s
+        a_max = lim.acceleration_max_rad_s2
+        jerk = lim.jerk_max_rad_s3
+        # 1. position loop with velocity feed-forward
         error = target_rad - self.position_rad
         distance = abs(error)
-        v_fb = math.copysign(min(lim.position_gain_1_s * distance,
-                                 stopping_velocity(distance, lim.acceleration_max_rad_s2, dt, lim.jerk_max_rad_s3)),
-                             error)
-        v_ref = lim.velocity_feedforward * target_velocity_rad_s + v_fb
-        v_ref = min(max(v_ref, -lim.velocity_max_rad_s), lim.velocity_max_rad_s)
-        self._accelerate_toward(v_ref, lim.acceleration_max_rad_s2)
+        v_fb = lim.position_gain_1_s * distance
+        v_stop = stopping_velocity(distance, a_max, dt, jerk)
+        if v_stop < v_fb:
+            v_fb = v_stop
+        v_ref = lim.velocity_feedforward * target_velocity_rad_s + math.copysign(v_fb, error)
+        v_max = lim.velocity_max_rad_s
+        if v_ref < -v_max:
+            v_ref = -v_max
+        if v_ref > v_max:
+            v_ref = v_max
+        # 2. velocity loop with acceleration (and jerk) limits
+        dv = v_ref - self.velocity_rad_s
+        if jerk is None:
+            a_cap = a_max
+        else:
+            # Ramping |a| down by jerk*dt per cycle still adds a**2/(2j) + a*dt/2 of speed.
+            half = jerk * dt / 2.0
+            a_cap = min(a_max, -half + math.sqrt(half * half + 2.0 * jerk * abs(dv)))
+        accel = dv / dt
+        if accel < -a_cap:
+            accel = -a_cap
+        if accel > a_cap:
+            accel = a_cap
+        if jerk is not None:
+            previous = self.acceleration_rad_s2
+            accel = min(max(accel, previous - jerk * dt), previous + jerk * dt)
+        self.acceleration_rad_s2 = accel
+        self.velocity_rad_s += accel * dt
+        self.position_rad += self.velocity_rad_s * dt
 
     def brake(self, deceleration_rad_s2: float) -> None:
         """Advance one cycle decelerating toward standstill at ``deceleration_rad_s2``.
@@ -129,21 +157,3 @@ class ServoModel:
         """Stand still (power stage off, brake engaged): velocity and acceleration zero."""
         self.velocity_rad_s = 0.0
         self.acceleration_rad_s2 = 0.0
-
-    def _accelerate_toward(self, v_ref: float, a_max: float) -> None:
-        dt = self.cycle_s
-        dv = v_ref - self.velocity_rad_s
-        jerk = self.limits.jerk_max_rad_s3
-        if jerk is None:
-            a_cap = a_max
-        else:
-            # Ramping |a| down by jerk*dt per cycle still adds a**2/(2j) + a*dt/2 of speed.
-            half = jerk * dt / 2.0
-            a_cap = min(a_max, -half + math.sqrt(half * half + 2.0 * jerk * abs(dv)))
-        accel = min(max(dv / dt, -a_cap), a_cap)
-        if jerk is not None:
-            previous = self.acceleration_rad_s2
-            accel = min(max(accel, previous - jerk * dt), previous + jerk * dt)
-        self.acceleration_rad_s2 = accel
-        self.velocity_rad_s += accel * dt
-        self.position_rad += self.velocity_rad_s * dt

@@ -59,17 +59,17 @@ import enum
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass
+from typing import NamedTuple
 
-import can
 import numpy as np
 
 from canbus import ids
 from canbus.ids import ArcMode
 from canbus.codec import CellCodec
 from canbus.crc import AliveCounter, next_counter
-from canbus.nodes.base import ERR_COMMUNICATION, ERR_CURRENT, ERR_GENERIC, ERR_MANUFACTURER, CanNode
+from canbus.nodes.base import ERR_COMMUNICATION, ERR_CURRENT, ERR_GENERIC, ERR_MANUFACTURER, CanNode, ReceivedFrame
 from canbus.nodes.faults import WPS_NAME, FaultKind, FaultSpec
-from canbus.nodes.nmt import reached
+from canbus.nodes.nmt import due_s, reached
 
 
 class WpsState(enum.IntEnum):
@@ -96,6 +96,14 @@ class WpsFault(enum.IntEnum):
     WATCHDOG = 5
 
 
+# Module-level names for the per-poll code: looking an enum member up on its
+# class costs ~70 ns in CPython 3.11 (the enum metaclass's __getattr__ slows
+# every class attribute lookup), and the sequence compares a dozen a poll.
+_IDLE, _PREFLOW, _IGNITION, _WELD = WpsState.IDLE, WpsState.PREFLOW, WpsState.IGNITION, WpsState.WELD
+_CRATER, _BURNBACK, _POSTFLOW, _FAULT = WpsState.CRATER, WpsState.BURNBACK, WpsState.POSTFLOW, WpsState.FAULT
+_MODE_OFF, _MODE_GAS, _MODE_ARC_ON = ArcMode.OFF, ArcMode.GAS, ArcMode.ARC_ON
+_MODE_CRATER, _MODE_WIRE_INCH, _MODE_WIRE_RETRACT = ArcMode.CRATER, ArcMode.WIRE_INCH, ArcMode.WIRE_RETRACT
+
 EMCY_NO_ERROR = 0x0000
 EMCY_CODES = {
     WpsFault.IGNITION_FAILED: 0xFF10,
@@ -108,9 +116,8 @@ _REGISTER = {fault: ERR_GENERIC | ERR_MANUFACTURER for fault in EMCY_CODES}
 _REGISTER[WpsFault.WATCHDOG] |= ERR_COMMUNICATION
 _REGISTER[WpsFault.ARC_LOST] |= ERR_CURRENT
 
-_GAS_STATES = frozenset({WpsState.PREFLOW, WpsState.IGNITION, WpsState.WELD, WpsState.CRATER,
-                         WpsState.BURNBACK, WpsState.POSTFLOW})
-_ARC_STATES = frozenset({WpsState.WELD, WpsState.CRATER, WpsState.BURNBACK})
+_GAS_STATES = frozenset({_PREFLOW, _IGNITION, _WELD, _CRATER, _BURNBACK, _POSTFLOW})
+_ARC_STATES = frozenset({_WELD, _CRATER, _BURNBACK})
 _MAX_TRANSITIONS_PER_POLL = 4
 
 
@@ -136,9 +143,12 @@ class WpsConfig:
     seed: int = 0
 
 
-@dataclass(frozen=True)
-class ArcCommand:
-    """The newest fresh ArcCommand (mode and setpoints)."""
+class ArcCommand(NamedTuple):
+    """The newest fresh ArcCommand (mode and setpoints).
+
+    A named tuple: one is built for every fresh ArcCommand, several times
+    cheaper than a frozen dataclass.
+    """
 
     mode: ArcMode = ArcMode.OFF
     current_a: float = 0.0
@@ -156,6 +166,14 @@ def _lag(value: float, target: float, dt_s: float, tau_s: float) -> float:
 class WpsNode(CanNode):
     """The emulated welding power source; see the module docstring."""
 
+    __slots__ = ("config", "_alive", "_ignition_fail", "_arc_loss", "_wire_stick", "_gas_fault", "_injects_faults",
+                 "_status_name",
+                 # state of the application (_reset_application)
+                 "state", "fault", "wire_stick", "command", "current_a", "voltage_v", "wire_feed_m_min",
+                 "ignition_attempts", "_rng", "_fresh_s", "_watchdog_due_s", "_entered_s", "_gas_on_s", "_physics_s",
+                 "_ignition_ok", "_arc_current_a", "_arc_voltage_v", "_arc_losses_done", "_restrike_blocked",
+                 "_stuck_ends", "_status_counter", "_status_due_s", "_reported")
+
     def __init__(self, codec: CellCodec, config: WpsConfig | None = None,
                  faults: Iterable[FaultSpec] = ()) -> None:
         cfg = config or WpsConfig()
@@ -167,12 +185,13 @@ class WpsNode(CanNode):
         self._arc_loss = tuple(f for f in self.faults if f.kind is FaultKind.ARC_LOSS)
         self._wire_stick = tuple(f for f in self.faults if f.kind is FaultKind.WIRE_STICK)
         self._gas_fault = tuple(f for f in self.faults if f.kind is FaultKind.GAS_FAULT)
+        self._injects_faults = bool(self._arc_loss or self._gas_fault)     # checked at every poll
         self._status_name = codec.db.get_message_by_frame_id(ids.WPS_STATUS_ID).name
         self._reset_application(0.0)
 
     # -- state ---------------------------------------------------------------
     def _reset_application(self, now_s: float) -> None:
-        self.state = WpsState.IDLE
+        self.state = _IDLE
         self.fault = WpsFault.NONE
         self.wire_stick = False
         self.command = ArcCommand()
@@ -183,6 +202,7 @@ class WpsNode(CanNode):
         self._alive.reset()
         self._rng = np.random.default_rng(self.config.seed + self.node_id)
         self._fresh_s: float | None = None
+        self._watchdog_due_s = math.inf     # due_s of the watchdog; armed by the first fresh ArcCommand
         self._entered_s = now_s
         self._gas_on_s = now_s
         self._physics_s = now_s
@@ -193,7 +213,7 @@ class WpsNode(CanNode):
         self._restrike_blocked = False
         self._stuck_ends = 0
         self._status_counter = 255      # the first frame carries 0
-        self._status_s: float | None = None
+        self._status_due_s = -math.inf      # due_s of the next periodic WpsStatus; the first is due at once
         self._reported: tuple[int, ...] | None = None
 
     @property
@@ -207,10 +227,10 @@ class WpsNode(CanNode):
         return self.state in _GAS_STATES
 
     # -- frames ----------------------------------------------------------------
-    def _on_arc_command(self, msg: can.Message, now_s: float) -> None:
+    def _on_arc_command(self, frame: ReceivedFrame, now_s: float) -> None:
         if not self.nmt.operational:
             return
-        signals = self._decode(msg)
+        signals = frame.signals(self.rejected)
         if signals is None:
             return
         rejection = self._alive.check(int(signals["ArcCmd_Alive"]))
@@ -223,24 +243,25 @@ class WpsNode(CanNode):
             float(signals["ArcCmd_CraterCurrent"]), float(signals["ArcCmd_CraterVoltage"]),
             float(signals["ArcCmd_CraterWireFeed"]))
         self._fresh_s = now_s
+        self._watchdog_due_s = due_s(now_s + self.config.watchdog_timeout_s)
 
     # -- sequence --------------------------------------------------------------
     def _enter(self, state: WpsState, now_s: float, fault: WpsFault = WpsFault.NONE) -> None:
         left = self.state
         if state in _GAS_STATES and left not in _GAS_STATES:
             self._gas_on_s = now_s
-        if left in (WpsState.WELD, WpsState.CRATER) and state is WpsState.BURNBACK:
+        if left in (_WELD, _CRATER) and state is _BURNBACK:
             self._arc_current_a, self._arc_voltage_v = self._arc_targets(left)
         self.state = state
         self._entered_s = now_s
-        if state is WpsState.FAULT:
+        if state is _FAULT:
             self.fault = fault
             self.wire_stick = fault is WpsFault.WIRE_STICK
             self._emcy(EMCY_CODES[fault], _REGISTER[fault], int(left))
-        if state not in _ARC_STATES and state is not WpsState.IGNITION:
+        if state not in _ARC_STATES and state is not _IGNITION:
             self.current_a = 0.0      # the arc goes out at once
             self.voltage_v = 0.0
-        if state is WpsState.IGNITION:
+        if state is _IGNITION:
             self.fault = WpsFault.NONE
             self.ignition_attempts += 1
             self._ignition_ok = not self._ignition_fails(now_s)
@@ -256,49 +277,49 @@ class WpsNode(CanNode):
         cfg = self.config
         mode = self.command.mode
         s = self.state
-        if s is WpsState.FAULT:
-            acknowledged = (mode is ArcMode.OFF and self._fresh_s is not None
+        if s is _FAULT:
+            acknowledged = (mode is _MODE_OFF and self._fresh_s is not None
                             and reached(self._fresh_s, self._entered_s + cfg.fault_hold_s))
             if acknowledged:
                 self.fault = WpsFault.NONE
                 self.wire_stick = False
-                self._enter(WpsState.IDLE, now_s)
+                self._enter(_IDLE, now_s)
                 self._emcy(EMCY_NO_ERROR, 0)
-        elif s is WpsState.IDLE:
-            if mode in (ArcMode.GAS, ArcMode.ARC_ON):
-                self._enter(WpsState.PREFLOW, now_s)
-        elif s is WpsState.PREFLOW:
-            if mode in (ArcMode.OFF, ArcMode.WIRE_INCH, ArcMode.WIRE_RETRACT):
-                self._enter(WpsState.IDLE, now_s)
-            elif mode is ArcMode.ARC_ON and reached(now_s, self._gas_on_s + cfg.preflow_s):
-                self._enter(WpsState.IGNITION, now_s)
-        elif s is WpsState.IGNITION:
-            if mode is not ArcMode.ARC_ON:
-                self._enter(WpsState.POSTFLOW, now_s)
+        elif s is _IDLE:
+            if mode in (_MODE_GAS, _MODE_ARC_ON):
+                self._enter(_PREFLOW, now_s)
+        elif s is _PREFLOW:
+            if mode in (_MODE_OFF, _MODE_WIRE_INCH, _MODE_WIRE_RETRACT):
+                self._enter(_IDLE, now_s)
+            elif mode is _MODE_ARC_ON and reached(now_s, self._gas_on_s + cfg.preflow_s):
+                self._enter(_IGNITION, now_s)
+        elif s is _IGNITION:
+            if mode is not _MODE_ARC_ON:
+                self._enter(_POSTFLOW, now_s)
             elif self._ignition_ok and self._elapsed(now_s, cfg.arc_detect_s):
-                self._enter(WpsState.WELD, now_s)
+                self._enter(_WELD, now_s)
             elif self._elapsed(now_s, cfg.ignition_timeout_s):
-                self._enter(WpsState.FAULT, now_s, WpsFault.IGNITION_FAILED)
-        elif s in (WpsState.WELD, WpsState.CRATER):
-            if mode is ArcMode.CRATER and s is WpsState.WELD:
-                self._enter(WpsState.CRATER, now_s)
-            elif mode is ArcMode.ARC_ON and s is WpsState.CRATER:
-                self._enter(WpsState.WELD, now_s)
-            elif mode not in (ArcMode.ARC_ON, ArcMode.CRATER):
-                self._enter(WpsState.BURNBACK, now_s)
-        elif s is WpsState.BURNBACK:
+                self._enter(_FAULT, now_s, WpsFault.IGNITION_FAILED)
+        elif s in (_WELD, _CRATER):
+            if mode is _MODE_CRATER and s is _WELD:
+                self._enter(_CRATER, now_s)
+            elif mode is _MODE_ARC_ON and s is _CRATER:
+                self._enter(_WELD, now_s)
+            elif mode not in (_MODE_ARC_ON, _MODE_CRATER):
+                self._enter(_BURNBACK, now_s)
+        elif s is _BURNBACK:
             if self._elapsed(now_s, cfg.burnback_s):
                 if self._wire_sticks(now_s):
-                    self._enter(WpsState.FAULT, now_s, WpsFault.WIRE_STICK)
+                    self._enter(_FAULT, now_s, WpsFault.WIRE_STICK)
                 else:
-                    self._enter(WpsState.POSTFLOW, now_s)
-        elif s is WpsState.POSTFLOW:
-            if mode is not ArcMode.ARC_ON:
+                    self._enter(_POSTFLOW, now_s)
+        elif s is _POSTFLOW:
+            if mode is not _MODE_ARC_ON:
                 self._restrike_blocked = False
-            if mode is ArcMode.ARC_ON and not self._restrike_blocked:
-                self._enter(WpsState.IGNITION, now_s)
+            if mode is _MODE_ARC_ON and not self._restrike_blocked:
+                self._enter(_IGNITION, now_s)
             elif self._elapsed(now_s, cfg.postflow_s):
-                self._enter(WpsState.IDLE, now_s)
+                self._enter(_IDLE, now_s)
 
     def _wire_sticks(self, now_s: float) -> bool:
         budget = sum(int(f.value) for f in self._wire_stick if f.active(now_s))
@@ -309,10 +330,10 @@ class WpsNode(CanNode):
 
     def _injected_faults(self, now_s: float) -> None:
         if self.gas_valve_open and any(f.active(now_s) for f in self._gas_fault):
-            self._enter(WpsState.FAULT, now_s, WpsFault.GAS_FAULT)
-        elif self.state in (WpsState.WELD, WpsState.CRATER):
+            self._enter(_FAULT, now_s, WpsFault.GAS_FAULT)
+        elif self.state in (_WELD, _CRATER):
             due = [f for f in self._arc_loss if f.active(now_s) and (
-                f.value is None or (self.state is WpsState.WELD and reached(now_s, self._entered_s + f.value)))]
+                f.value is None or (self.state is _WELD and reached(now_s, self._entered_s + f.value)))]
             if len(due) > self._arc_losses_done:
                 self._arc_losses_done += 1
                 self._lose_arc(now_s)
@@ -325,7 +346,7 @@ class WpsNode(CanNode):
         behind its back).
         """
         left = self.state
-        self._enter(WpsState.POSTFLOW, now_s)
+        self._enter(_POSTFLOW, now_s)
         self.fault = WpsFault.ARC_LOST
         self._restrike_blocked = True
         self._emcy(EMCY_CODES[WpsFault.ARC_LOST], _REGISTER[WpsFault.ARC_LOST], int(left))
@@ -333,7 +354,7 @@ class WpsNode(CanNode):
     # -- outputs ---------------------------------------------------------------
     def _arc_targets(self, state: WpsState) -> tuple[float, float]:
         cmd = self.command
-        if state is WpsState.CRATER:
+        if state is _CRATER:
             return cmd.crater_current_a, cmd.crater_voltage_v
         return cmd.current_a, cmd.voltage_v
 
@@ -341,24 +362,26 @@ class WpsNode(CanNode):
         """(current A, voltage V, wire feed m/min) the outputs move toward."""
         cmd = self.command
         s = self.state
-        if s is WpsState.IGNITION:
+        if s is _IGNITION:
             if self._ignition_ok:
                 return cmd.current_a, cmd.voltage_v, cmd.wire_feed_m_min
             return 0.0, self.config.open_circuit_voltage_v, cmd.wire_feed_m_min
-        if s is WpsState.WELD:
+        if s is _WELD:
             return cmd.current_a, cmd.voltage_v, cmd.wire_feed_m_min
-        if s is WpsState.CRATER:
+        if s is _CRATER:
             return cmd.crater_current_a, cmd.crater_voltage_v, cmd.crater_wire_feed_m_min
-        if s is WpsState.BURNBACK:
+        if s is _BURNBACK:
             return self._arc_current_a, self._arc_voltage_v, 0.0
-        if s is WpsState.IDLE and cmd.mode is ArcMode.WIRE_INCH:
+        if s is _IDLE and cmd.mode is _MODE_WIRE_INCH:
             return 0.0, 0.0, cmd.wire_feed_m_min
-        if s is WpsState.IDLE and cmd.mode is ArcMode.WIRE_RETRACT:
+        if s is _IDLE and cmd.mode is _MODE_WIRE_RETRACT:
             return 0.0, 0.0, -cmd.wire_feed_m_min
         return 0.0, 0.0, 0.0
 
     def _update_outputs(self, now_s: float) -> None:
-        dt = max(now_s - self._physics_s, 0.0)
+        dt = now_s - self._physics_s
+        if 0.0 > dt:        # max(dt, 0.0) without the call
+            dt = 0.0
         self._physics_s = now_s
         cfg = self.config
         current, voltage, wire = self._targets()
@@ -372,16 +395,16 @@ class WpsNode(CanNode):
         return min(max(value + noise * self._rng.standard_normal(), low), high)
 
     def _send_status(self, now_s: float) -> None:
-        discrete = (int(self.state), int(self.fault), int(self.arc_established), int(self.wire_stick),
-                    int(self.gas_valve_open))
-        due = self._status_s is None or reached(now_s, self._status_s + self.config.status_period_s)
-        if discrete == self._reported and not due:
+        # Compared as numbers (IntEnum and bool compare equal to their ints); converted when sent.
+        state = self.state
+        discrete = (state, self.fault, state in _ARC_STATES, self.wire_stick, state in _GAS_STATES)
+        if discrete == self._reported and now_s < self._status_due_s:
             return
         self._reported = discrete
-        self._status_s = now_s
+        self._status_due_s = due_s(now_s + self.config.status_period_s)
         self._status_counter = next_counter(self._status_counter)
         cfg = self.config
-        self._send(self.codec.encode(self._status_name, {
+        self._out.append(self.codec.encode(self._status_name, {
             "Wps_State": int(self.state), "Wps_Counter": self._status_counter,
             "Wps_ArcEstablished": int(self.arc_established), "Wps_WireStick": int(self.wire_stick),
             "Wps_GasValve": int(self.gas_valve_open), "Wps_Fault": int(self.fault),
@@ -394,10 +417,9 @@ class WpsNode(CanNode):
     def _tick(self, now_s: float) -> None:
         if not self.nmt.operational:
             return
-        if (self._fresh_s is not None and self.state is not WpsState.FAULT
-                and reached(now_s, self._fresh_s + self.config.watchdog_timeout_s)):
-            self._enter(WpsState.FAULT, now_s, WpsFault.WATCHDOG)
-        if self.state is not WpsState.FAULT:
+        if now_s >= self._watchdog_due_s and self.state is not _FAULT:
+            self._enter(_FAULT, now_s, WpsFault.WATCHDOG)
+        if self._injects_faults and self.state is not _FAULT:
             self._injected_faults(now_s)
         for _ in range(_MAX_TRANSITIONS_PER_POLL):
             before = self.state
@@ -408,9 +430,10 @@ class WpsNode(CanNode):
         self._send_status(now_s)
 
     def _left_operational(self, now_s: float) -> None:
-        self.state = WpsState.IDLE
+        self.state = _IDLE
         self._entered_s = now_s
         self.current_a = self.voltage_v = self.wire_feed_m_min = 0.0
         self.command = ArcCommand()
         self._fresh_s = None
+        self._watchdog_due_s = math.inf
         self._reported = None
