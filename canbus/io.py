@@ -30,24 +30,46 @@ class FrameRecorder(can.Listener):
     own timestamp. Frames are copied before restamping: the caller's
     ``can.Message`` is never modified. Use as a context manager or call
     ``stop()`` to flush and close the file.
+
+    ``deferred``: frames are stamped when recorded but copied and written
+    (formatted by the Logger) only at ``write_pending()``, so a fixed-step
+    loop keeps the file I/O out of its tick and writes between ticks; the
+    caller must not change a recorded frame before then.
     """
 
-    def __init__(self, path: str | Path, clock: Callable[[], float] | None = None) -> None:
+    def __init__(self, path: str | Path, clock: Callable[[], float] | None = None, *,
+                 deferred: bool = False) -> None:
         try:
             self._writer = can.Logger(str(path))
         except (OSError, ValueError) as exc:
             raise UserError(f"log: cannot write {path}: {exc}") from exc
         self._clock = clock
+        self._pending: list[tuple[can.Message, bool, float | None]] | None = [] if deferred else None
         self.path = Path(path)
         self.count = 0
 
     def _write(self, msg: can.Message, is_rx: bool) -> None:
+        timestamp = None if self._clock is None else self._clock()
+        if self._pending is not None:
+            self._pending.append((msg, is_rx, timestamp))
+        else:
+            self._log(msg, is_rx, timestamp)
+        self.count += 1
+
+    def _log(self, msg: can.Message, is_rx: bool, timestamp: float | None) -> None:
         stamped = copy.copy(msg)
         stamped.is_rx = is_rx
-        if self._clock is not None:
-            stamped.timestamp = self._clock()
+        if timestamp is not None:
+            stamped.timestamp = timestamp
         self._writer.on_message_received(stamped)
-        self.count += 1
+
+    def write_pending(self) -> None:
+        """Write the frames recorded since the last call (``deferred`` recorders)."""
+        pending = self._pending
+        if pending:
+            for record in pending:
+                self._log(*record)
+            pending.clear()
 
     def on_message_received(self, msg: can.Message) -> None:
         """Record a received frame (the ``can.Listener`` callback)."""
@@ -58,7 +80,8 @@ class FrameRecorder(can.Listener):
         self._write(msg, is_rx=False)
 
     def stop(self) -> None:
-        """Flush and close the log file."""
+        """Write what is pending, flush and close the log file."""
+        self.write_pending()
         self._writer.stop()
 
     def __enter__(self) -> FrameRecorder:

@@ -178,6 +178,8 @@ class Controller:
         self._send(out)
         self.compute.add(time.perf_counter_ns() - started)
         self.counters.ticks += 1
+        if self.recorder is not None:     # the frame log is written after the tick's work
+            self.recorder.write_pending()
         if self.nodes is not None:
             self.nodes.step(self.now_s())
         elif self.lockstep and self._expect_feedback:

@@ -56,6 +56,23 @@ def test_log_round_trip(tmp_path, suffix):
         assert CODEC.decode(got)[0] == CODEC.decode(sent)[0]
 
 
+def test_deferred_recorder_writes_at_write_pending_with_the_stamps_of_recording(tmp_path):
+    frames = cell_frames()
+    with FrameRecorder(tmp_path / "now.log", clock=EmulatedClock()) as immediate:
+        for k, frame in enumerate(frames):
+            (immediate.on_message_received if k % 2 else immediate.record_sent)(frame)
+    deferred = FrameRecorder(tmp_path / "later.log", clock=EmulatedClock(), deferred=True)
+    for k, frame in enumerate(frames[:3]):
+        (deferred.on_message_received if k % 2 else deferred.record_sent)(frame)
+    deferred.write_pending()
+    written = len(list(read_log(tmp_path / "later.log")))   # the Logger may buffer: at most what was recorded
+    for k, frame in enumerate(frames[3:], start=3):
+        (deferred.on_message_received if k % 2 else deferred.record_sent)(frame)
+    deferred.stop()                                             # writes the rest
+    assert written <= 3 and deferred.count == len(frames)
+    assert (tmp_path / "later.log").read_text() == (tmp_path / "now.log").read_text()
+
+
 def test_recorder_does_not_touch_the_callers_frame(tmp_path):
     frame = CODEC.encode("SYNC", {"SYNC_Counter": 1}, timestamp=12.5)
     with FrameRecorder(tmp_path / "x.log", clock=lambda: 99.0) as recorder:

@@ -56,7 +56,7 @@ class Cell:
             if not no_nodes:
                 self.node_bus = open_bus(args.interface, args.channel, fd=args.fd) if virtual else bus_from_args(args)
             if log_path:
-                self.recorder = FrameRecorder(log_path, clock=self._log_time)
+                self.recorder = FrameRecorder(log_path, clock=self._log_time, deferred=True)
         except BaseException:
             self.close()
             raise
