@@ -8,6 +8,8 @@ in-process in a ``LockstepRunner``, lockstep clock) and prints, from one run:
 * tick compute p50/p99/max (µs): the controller's own work per tick as
   ``Controller.tick`` measures it (read → sequencer/motion/weave/IK → send);
 * lockstep speed: emulated seconds / wall seconds of ``Controller.run``;
+* this machine's own timing tail: p99/p50 of a fixed pure-Python workload
+  timed after the run, to compare with the compute p99/p50;
 * the per-stage split (median µs per tick): nodes step (``LockstepRunner.step``),
   controller read/decode (``_read_frames``), sequencer+IK (``CellSequencer.step``),
   encode+send (``_send``). The stages are timed by wrapping those methods on
@@ -57,6 +59,21 @@ def _timed(samples: list[int], fn: Callable) -> Callable:
 
 def _median_us(samples: list[int]) -> float:
     return statistics.median(samples) * 1e-3 if samples else float("nan")
+
+
+def _machine_tail(samples: int = 20_000) -> tuple[float, float, float]:
+    """(p50 µs, p99/p50, p99.9/p50) of a fixed pure-Python workload: this machine's own timing tail."""
+    clock = time.perf_counter_ns
+    durations = []
+    for _ in range(samples):
+        started = clock()
+        total = 0.0
+        for i in range(300):
+            total += i * 0.5
+        durations.append(clock() - started)
+    durations.sort()
+    p50 = durations[samples // 2]
+    return p50 * 1e-3, durations[int(samples * 0.99)] / p50, durations[int(samples * 0.999)] / p50
 
 
 def main() -> int:
@@ -121,6 +138,8 @@ def main() -> int:
     print(f"lockstep speed     {emulated_s / ctrl.wall_s:.2f}x real time")
     print(f"missed feedback    {report['missed_feedback']}  rejected {report['rejected_frames']}")
     print("per-stage median (us/tick): " + "  ".join(f"{name} {_median_us(s):.1f}" for name, s in stages.items()))
+    p50, p99_ratio, p999_ratio = _machine_tail()
+    print(f"machine tail       fixed {p50:.1f} us workload: p99 {p99_ratio:.1f}x p50, p99.9 {p999_ratio:.1f}x p50")
     return 0
 
 
