@@ -160,17 +160,23 @@ class _Layout(NamedTuple):
 
     message: Message
     crc_slice: slice | None     # bytes of the CRC field
+    crc_name: str | None        # its signal
     ranges: tuple[tuple[str, float, float, frozenset[int] | None], ...]
     unpacker: LinearUnpacker | None   # None: the message's layout needs cantools
     packer: SignalPacker | None
+    checked: TupleUnpacker | None     # every signal, decoded and range-checked in one call
 
 
-def _generated(kind: type, message: Message):
-    """The generated ``kind`` (LinearUnpacker, SignalPacker) of ``message``, or ``None`` if its layout needs cantools."""
+def _generated(kind: Callable, message: Message):
+    """The generated ``kind(message)`` (an unpacker or packer), or ``None`` if the layout needs cantools."""
     try:
         return kind(message)
     except ValueError:
         return None
+
+
+def _all_signals_unpacker(message: Message) -> TupleUnpacker:
+    return TupleUnpacker(message, [signal.name for signal in message.signals])
 
 
 class _Outcome:
@@ -223,8 +229,10 @@ class CellCodec:
         self._by_name = {}
         self._outcomes: dict[int, _Outcome] = {}     # by frame id: the latest frame's outcome
         for message in self.db.messages:
-            layout = _Layout(message, _crc_slice(message), _ranges(message),
-                             _generated(LinearUnpacker, message), _generated(SignalPacker, message))
+            crc_name = next((sg.name for sg in message.signals if sg.name.endswith(CRC_SUFFIX)), None)
+            layout = _Layout(message, _crc_slice(message), crc_name, _ranges(message),
+                             _generated(LinearUnpacker, message), _generated(SignalPacker, message),
+                             _generated(_all_signals_unpacker, message))
             self._by_id[message.frame_id] = layout
             self._by_name[message.name] = layout
         sp = self.message("JointSetpoints")
@@ -295,9 +303,8 @@ class CellCodec:
         outside its DBC range, an unknown choice name or NaN.
         """
         layout = self._by_name[name]
-        crc_name = None
-        if layout.crc_slice is not None:
-            crc_name = next(s.name for s in layout.message.signals if s.name.endswith(CRC_SUFFIX))
+        crc_name = layout.crc_name
+        if crc_name is not None:
             if crc_name in signals:
                 raise ValueError(f"{name}: {crc_name} is computed by the codec, do not pass it")
             signals = {**signals, crc_name: 0}
@@ -347,10 +354,11 @@ class CellCodec:
         check_rejection = rejection = self._check(msg)
         signals = None
         if rejection is None:
-            signals = layout.unpacker.unpack(data)
-            rejection = self._range_rejection(layout, signals)
-            if rejection is not None:
-                signals = None
+            values = layout.checked.unpack(data)
+            if values is not None:
+                signals = dict(zip(layout.checked.signal_names, values))
+            else:   # some signal out of range: the general check names it
+                rejection = self._range_rejection(layout, layout.unpacker.unpack(data))
         outcome = _Outcome(msg, data, check_rejection, rejection, signals)
         self._outcomes[frame_id] = outcome
         return outcome

@@ -103,6 +103,8 @@ class Controller:
         self._counter = 0
         self._arc_alive = 0
         self._last_arc: tuple | None = None
+        self._arc_raw: tuple | None = None
+        self._arc_fields: tuple = ()
         self._arc_age = 0
         self._feedback_counter = [-1] * ids.JOINT_COUNT
         self._missed_in_row = [0] * ids.JOINT_COUNT
@@ -333,8 +335,14 @@ class Controller:
             # From the NMT start on: the drives handle NMT before this SYNC (frames keep their
             # order on the bus) and answer it as operational nodes.
             self._expect_feedback = True
-        arc = (int(out.arc_mode), round(out.current_a, 1), round(out.voltage_v, 2), round(out.wire_feed_m_min, 2),
-               round(out.crater_current_a, 1), round(out.crater_voltage_v, 2), round(out.crater_wire_feed_m_min, 2))
+        raw = (out.arc_mode, out.current_a, out.voltage_v, out.wire_feed_m_min, out.crater_current_a,
+               out.crater_voltage_v, out.crater_wire_feed_m_min)
+        if raw != self._arc_raw:      # the setpoints at the DBC's resolution, recomputed when they change
+            self._arc_raw = raw
+            self._arc_fields = (int(out.arc_mode), round(out.current_a, 1), round(out.voltage_v, 2),
+                                round(out.wire_feed_m_min, 2), round(out.crater_current_a, 1),
+                                round(out.crater_voltage_v, 2), round(out.crater_wire_feed_m_min, 2))
+        arc = self._arc_fields
         self._arc_age += 1
         if arc != self._last_arc or self._arc_age >= self._arc_period_ticks:
             self._transmit(codec.encode("ArcCommand", {
