@@ -93,6 +93,28 @@ def _supported(message: Message) -> None:
         raise ValueError(f"{message.name}: multiplexed messages are not supported")
 
 
+def _scaled_expression(message: Message, signal, k: int, constants: dict[str, object]) -> str:
+    """Source of signal ``k``'s value from the payload integer ``w``, as cantools decodes it.
+
+    The raw field (two's complement for signed signals), then ``raw * s{k} +
+    o{k}`` with the conversion's own scale and offset objects, which are put
+    in ``constants``; identity conversions give the raw value.
+    """
+    if signal.byte_order != "little_endian" or signal.is_float:
+        raise ValueError(f"{message.name}.{signal.name}: only little-endian integer signals")
+    conversion = signal.conversion
+    if isinstance(conversion, NamedSignalConversion):
+        conversion = conversion._conversion     # what raw_to_scaled(raw, False) delegates to
+    raw = f"((w >> {signal.start}) & {(1 << signal.length) - 1:#x})"
+    if signal.is_signed:   # two's complement: subtract 2**length when the sign bit is set
+        sign = 1 << (signal.length - 1)
+        raw = f"({raw} ^ {sign:#x}) - {sign:#x}"
+    if not isinstance(conversion, IdentityConversion):
+        constants[f"s{k}"], constants[f"o{k}"] = conversion.scale, conversion.offset
+        raw = f"({raw}) * s{k} + o{k}"
+    return raw
+
+
 class LinearUnpacker:
     """Decode every signal of ``message`` as ``Message.decode(data, decode_choices=False)`` does.
 
@@ -112,19 +134,7 @@ class LinearUnpacker:
         constants: dict[str, object] = {}
         items = []
         for k, signal in enumerate(message.signals):
-            if signal.byte_order != "little_endian" or signal.is_float:
-                raise ValueError(f"{message.name}.{signal.name}: only little-endian integer signals")
-            conversion = signal.conversion
-            if isinstance(conversion, NamedSignalConversion):
-                conversion = conversion._conversion     # what raw_to_scaled(raw, False) delegates to
-            raw = f"((w >> {signal.start}) & {(1 << signal.length) - 1:#x})"
-            if signal.is_signed:   # two's complement: subtract 2**length when the sign bit is set
-                sign = 1 << (signal.length - 1)
-                raw = f"({raw} ^ {sign:#x}) - {sign:#x}"
-            if not isinstance(conversion, IdentityConversion):
-                constants[f"s{k}"], constants[f"o{k}"] = conversion.scale, conversion.offset
-                raw = f"({raw}) * s{k} + o{k}"
-            items.append(f"{signal.name!r}: {raw}")
+            items.append(f"{signal.name!r}: {_scaled_expression(message, signal, k, constants)}")
         source = ("def unpack(data):\n    w = int.from_bytes(data, 'little')\n"
                   f"    return {{{', '.join(items)}}}\n")
         namespace = dict(constants)
@@ -153,19 +163,7 @@ class TupleUnpacker:
         lines = ["def unpack(data):", "    w = int.from_bytes(data, 'little')"]
         local = {}
         for k, signal in enumerate(message.signals):
-            if signal.byte_order != "little_endian" or signal.is_float:
-                raise ValueError(f"{message.name}.{signal.name}: only little-endian integer signals")
-            conversion = signal.conversion
-            if isinstance(conversion, NamedSignalConversion):
-                conversion = conversion._conversion
-            raw = f"((w >> {signal.start}) & {(1 << signal.length) - 1:#x})"
-            if signal.is_signed:
-                sign = 1 << (signal.length - 1)
-                raw = f"({raw} ^ {sign:#x}) - {sign:#x}"
-            if not isinstance(conversion, IdentityConversion):
-                namespace[f"s{k}"], namespace[f"o{k}"] = conversion.scale, conversion.offset
-                raw = f"({raw}) * s{k} + o{k}"
-            lines.append(f"    v{k} = {raw}")
+            lines.append(f"    v{k} = {_scaled_expression(message, signal, k, namespace)}")
             if signal.choices:
                 namespace[f"c{k}"] = frozenset(signal.choices)
                 lines.append(f"    if v{k} not in c{k}: return None")

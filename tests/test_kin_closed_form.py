@@ -1,10 +1,10 @@
 """Closed-form IK of spherical-wrist arms: round trips, batch = scalar, singular poses."""
 import numpy as np
 import pytest
-from scipy.optimize import brentq
 
 from firmware_py.kinematics import DHRobot, KinematicsError, UnreachablePoseError, builtin_robot
 from firmware_py.transforms import pose_error, pose_mm_deg
+from kin_poses import shoulder_singular_q
 
 FK_TOL = 1e-9
 
@@ -69,15 +69,7 @@ def test_wrist_singularity_returns_exact_finite_solutions(q5):
 
 def test_shoulder_singularity_returns_exact_finite_solutions():
     robot = builtin_robot("ninh2022")
-    q = np.array([0.0, 2.8, 0.0, 0.5, 0.8, 0.2])
-
-    def wrist_centre_x(q3):  # wrist centre = origin of frame 4, on axis 1 when x = y = 0 (θ1 = 0 keeps y = 0)
-        qq = q.copy()
-        qq[2] = q3
-        t = robot.fk(qq)
-        return (t[:3, 3] - robot.d[5] * t[:3, 2])[0]
-
-    q[2] = brentq(wrist_centre_x, 2.0, 3.0, xtol=1e-15)
+    q = shoulder_singular_q(robot)
     target = robot.fk(q)
     sols = robot.ik(target, method="closed_form")
     assert len(sols) >= 1

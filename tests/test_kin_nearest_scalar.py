@@ -12,11 +12,11 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from scipy.optimize import brentq
 
 from firmware_py.kinematics import DHRobot, KinematicsError, UnreachablePoseError, builtin_robot, wrap_to_pi
 from firmware_py.kinematics.nearest import _representatives, nearest_closed_form, select_nearest
 from firmware_py.transforms import pose_error, pose_mm_deg
+from kin_poses import shoulder_singular_q
 
 ROBOT = builtin_robot("ninh2022")
 LIMITS = ROBOT.limits
@@ -226,15 +226,7 @@ def test_wrist_singularity(q5):
 
 
 def test_shoulder_singularity():
-    q = np.array([0.0, 2.8, 0.0, 0.5, 0.8, 0.2])
-
-    def wrist_centre_x(q3):  # wrist centre on axis 1 when x = y = 0 (θ1 = 0 keeps y = 0)
-        qq = q.copy()
-        qq[2] = q3
-        t = ROBOT.fk(qq)
-        return (t[:3, 3] - ROBOT.d[5] * t[:3, 2])[0]
-
-    q[2] = brentq(wrist_centre_x, 2.0, 3.0, xtol=1e-15)
+    q = shoulder_singular_q(ROBOT)
     t = ROBOT.fk(q)
     for q_ref in (q, q + [0.4, 0.01, -0.01, 0.02, 0.0, 0.01]):
         got = assert_brute_force(ROBOT, t, q_ref)
