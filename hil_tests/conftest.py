@@ -43,6 +43,16 @@ def vcan_problem(channel: str = CHANNEL) -> str | None:
     return None
 
 
+@pytest.fixture(autouse=True)
+def _no_leftover_processes():
+    """After each test, kill what it started and left running; a leftover fails the test that left it."""
+    from procs import kill_leftovers
+
+    yield
+    killed = kill_leftovers()
+    assert not killed, f"processes left running by this test: {killed}"
+
+
 @pytest.fixture(scope="session")
 def vcan0() -> str:
     """The name of a usable CAN FD vcan interface; skips (or fails when required) otherwise."""

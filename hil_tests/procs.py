@@ -61,6 +61,32 @@ def weldemu(*args: str) -> list[str]:
     return [sys.executable, "-m", "weldemu", *args]
 
 
+_STARTED: list[subprocess.Popen] = []
+
+
+def _start(argv: Sequence[str], **popen: object) -> subprocess.Popen:
+    """``subprocess.Popen(argv, **popen)``, remembered so that ``kill_leftovers`` can end it."""
+    proc = subprocess.Popen(argv, **popen)
+    _STARTED.append(proc)
+    return proc
+
+
+def kill_leftovers() -> list[str]:
+    """Kill every process a test started and left running (a failed test skips its own stop).
+
+    Without this, a controller or node left over from one failed test keeps talking on vcan0 and
+    makes the next test fail for no reason of its own. Returns the killed command lines.
+    """
+    killed = []
+    while _STARTED:
+        proc = _STARTED.pop()
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=30)
+            killed.append(" ".join(map(str, proc.args)))
+    return killed
+
+
 def _raw_sockets(channel: str) -> int:
     """Raw CAN sockets registered on ``channel`` without a filter (kernel receive list)."""
     text = Path("/proc/net/can/rcvlist_all").read_text()
@@ -74,7 +100,7 @@ class Candump:
         self.path = path
         before = _raw_sockets(channel)
         with path.open("w") as out:
-            self.proc = subprocess.Popen(["candump", "-L", channel], stdout=out, stderr=subprocess.PIPE, text=True)
+            self.proc = _start(["candump", "-L", channel], stdout=out, stderr=subprocess.PIPE, text=True)
         deadline = time.monotonic() + 30.0
         while _raw_sockets(channel) <= before:
             if self.proc.poll() is not None or time.monotonic() > deadline:
@@ -104,7 +130,7 @@ class Nodes:
             argv += ["--inject", spec]
         self.err_path = log_dir / f"{tag}.err"
         with self.err_path.open("w") as err:
-            self.proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=err, env=child_env())
+            self.proc = _start(argv, stdout=subprocess.DEVNULL, stderr=err, env=child_env())
 
     def stop(self) -> int:
         """SIGINT (a clean stop that prints the per-node statistics); the exit status."""
@@ -178,7 +204,7 @@ class Controller:
                        "--heartbeat-timeout-ms", f"{CONTROLLER_HEARTBEAT_TIMEOUT_MS:g}", "--log", str(self.log_path),
                        "--report", str(self.report_path), *extra)
         with self.out_path.open("w") as out:
-            self.proc = subprocess.Popen(argv, stdout=out, stderr=subprocess.STDOUT, env=child_env())
+            self.proc = _start(argv, stdout=out, stderr=subprocess.STDOUT, env=child_env())
 
     def wait(self, timeout_s: float = RUN_TIMEOUT_S) -> RunResult:
         try:
@@ -265,7 +291,8 @@ class WeldWatch:
             if msg.arbitration_id == self._sync_id:
                 self.last_sync_counter = msg.data[0]
                 count += welding
-            elif not welding:
+            elif msg.arbitration_id == self._status_id and not welding and self._codec.check(msg) is None:
+                # the id test matters: frames can reach the socket before its kernel filter is set
                 _, signals = self._codec.decode(msg, decode_choices=False)
                 welding = int(signals["Wps_State"]) == 3 and signals["Wps_ArcEstablished"] == 1
 
