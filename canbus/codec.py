@@ -134,6 +134,26 @@ class DriveFeedbackFrame(NamedTuple):
     following_error_rad: float
 
 
+class WpsStatusFrame(NamedTuple):
+    """Decoded WpsStatus: value-table signals as raw numbers, physical values in A, V, m/min."""
+
+    state: int
+    counter: int
+    arc_established: int
+    wire_stick: int
+    gas_valve: int
+    fault: int
+    current_a: float
+    voltage_v: float
+    wire_feed_m_min: float
+
+
+WPS_STATUS_SIGNALS = ("Wps_State", "Wps_Counter", "Wps_ArcEstablished", "Wps_WireStick", "Wps_GasValve",
+                      "Wps_Fault", "Wps_Current", "Wps_Voltage", "Wps_WireFeed")
+ARC_COMMAND_SIGNALS = ("ArcCmd_Mode", "ArcCmd_Alive", "ArcCmd_Current", "ArcCmd_Voltage", "ArcCmd_WireFeed",
+                       "ArcCmd_CraterCurrent", "ArcCmd_CraterVoltage", "ArcCmd_CraterWireFeed")
+
+
 @functools.lru_cache(maxsize=8)
 def _load_cached(path: Path) -> Database:
     return cantools.database.load_file(str(path), strict=True)
@@ -262,6 +282,14 @@ class CellCodec:
             self._df_ids[joint] = df.frame_id
             self._df_joint_by_id[df.frame_id] = joint
         self._df_id_set = frozenset(self._df_joint_by_id)
+        wps = self.message("WpsStatus")
+        self._wps_id, self._wps_length = wps.frame_id, wps.length
+        self._wps_id_set = frozenset((wps.frame_id,))
+        self._wps_crc = self._by_name[wps.name].crc_slice
+        self._wps_unpack = TupleUnpacker(wps, WPS_STATUS_SIGNALS).unpack
+        arc = self.message("ArcCommand")
+        self._arc_id, self._arc_crc = arc.frame_id, self._by_name[arc.name].crc_slice
+        self._arc_pack = LinearPacker(arc, ARC_COMMAND_SIGNALS).pack
         fe = self.db.get_message_by_name("DriveFeedback1").get_signal_by_name("DF1_FollowingError")
         self._fe_limits_rad = (fe.minimum, fe.maximum)
 
@@ -442,25 +470,31 @@ class CellCodec:
         """SYNC with ``SYNC_Counter`` = ``counter``: the bytes of ``encode("SYNC", ...)``."""
         return self._frame(self._sync_id, self._sync_pack((counter,)), timestamp)
 
+    def _fast_values(self, msg: can.Message, frame_id: int, length: int, crc: slice | None,
+                     unpack: Callable[[bytes], tuple | None]) -> tuple | None:
+        """``unpack``'s values for a frame a receiver accepts as ``frame_id`` (data frame, standard id,
+        length, CRC when ``crc`` is given, ranges); ``None`` otherwise: the general path then decides
+        and names the reason."""
+        if (msg.arbitration_id != frame_id or msg.is_extended_id or msg.is_error_frame or msg.is_remote_frame
+                or len(msg.data) != length):
+            return None
+        data = bytes(msg.data)
+        if crc is not None and int.from_bytes(data[crc], "little") != self._crc_over(frame_id, data, crc):
+            return None
+        return unpack(data)
+
     def decode_joint_setpoints(self, msg: can.Message) -> JointSetpointsFrame:
         """The JointSetpoints in ``msg``; raises ``FrameRejected`` (id, length, CRC, range)."""
-        if (msg.arbitration_id == self._sp_id and not msg.is_extended_id and not msg.is_error_frame
-                and not msg.is_remote_frame):
-            data = msg.data
-            memo_data, memo_frame = self._sp_memo
-            if data == memo_data:
-                return memo_frame
-            if len(data) == self._sp_length:
-                data = bytes(data)
-                values = None
-                crc = self._sp_crc
-                if int.from_bytes(data[crc], "little") == self._crc_over(self._sp_id, data, crc):
-                    values = self._sp_unpack(data)
-                if values is not None:
-                    n = ids.JOINT_COUNT
-                    typed = JointSetpointsFrame(values[:n], values[n:2 * n], values[2 * n])
-                    self._sp_memo = (data, typed)
-                    return typed
+        memo_data, memo_frame = self._sp_memo
+        if (msg.data == memo_data and msg.arbitration_id == self._sp_id and not msg.is_extended_id
+                and not msg.is_error_frame and not msg.is_remote_frame):
+            return memo_frame
+        values = self._fast_values(msg, self._sp_id, self._sp_length, self._sp_crc, self._sp_unpack)
+        if values is not None:
+            n = ids.JOINT_COUNT
+            typed = JointSetpointsFrame(values[:n], values[n:2 * n], values[2 * n])
+            self._sp_memo = (bytes(msg.data), typed)
+            return typed
         # Rejected, or not a JointSetpoints frame: the general path names the reason.
         outcome = self._checked_outcome(msg, self._sp_id_set, "JointSetpoints")
         typed = outcome.typed
@@ -486,12 +520,11 @@ class CellCodec:
     def decode_drive_feedback(self, msg: can.Message) -> DriveFeedbackFrame:
         """The DriveFeedback<n> in ``msg``; raises ``FrameRejected`` (id, length, range)."""
         fast = self._df_unpack.get(msg.arbitration_id)
-        if fast is not None and not msg.is_extended_id and not msg.is_error_frame and not msg.is_remote_frame:
+        if fast is not None:
             joint, length, unpack = fast
-            if len(msg.data) == length:
-                values = unpack(msg.data)
-                if values is not None:
-                    return DriveFeedbackFrame(joint, *values)
+            values = self._fast_values(msg, msg.arbitration_id, length, None, unpack)
+            if values is not None:
+                return DriveFeedbackFrame(joint, *values)
         # Rejected: the general path names the reason.
         outcome = self._checked_outcome(msg, self._df_id_set, "DriveFeedback")
         typed = outcome.typed
@@ -501,3 +534,20 @@ class CellCodec:
             typed = outcome.typed = DriveFeedbackFrame(
                 joint, *(signals[name] for name in self._df_packers[joint].signal_names))
         return typed
+
+    def decode_wps_status(self, msg: can.Message) -> WpsStatusFrame:
+        """The WpsStatus in ``msg``; raises ``FrameRejected`` (id, length, CRC, range, value table)."""
+        values = self._fast_values(msg, self._wps_id, self._wps_length, self._wps_crc, self._wps_unpack)
+        if values is not None:
+            return WpsStatusFrame(*values)
+        outcome = self._checked_outcome(msg, self._wps_id_set, "WpsStatus")
+        return WpsStatusFrame(*(outcome.signals[name] for name in WPS_STATUS_SIGNALS))
+
+    def encode_arc_command(self, mode: int, alive: int, current_a: float, voltage_v: float, wire_feed_m_min: float,
+                           crater_current_a: float, crater_voltage_v: float, crater_wire_feed_m_min: float,
+                           timestamp: float = 0.0) -> can.Message:
+        """ArcCommand (mode as its number), CRC filled in: the bytes of ``encode("ArcCommand", ...)``;
+        raises cantools ``EncodeError`` for a value outside its DBC range."""
+        data = self._arc_pack((mode, alive, current_a, voltage_v, wire_feed_m_min, crater_current_a,
+                               crater_voltage_v, crater_wire_feed_m_min))
+        return self._frame(self._arc_id, self._with_crc(self._arc_id, data, self._arc_crc), timestamp)

@@ -36,8 +36,9 @@ class LinearPacker:
 
     Signals of the message not in ``signal_names`` are packed as raw 0 (CRC
     fields, which the caller fills in afterwards). Only little-endian,
-    integer-raw, linearly scaled signals without value tables are supported;
-    anything else raises ``ValueError`` at construction.
+    integer-raw, linearly scaled signals are supported; anything else raises
+    ``ValueError`` at construction. A signal with a value table takes its
+    number (as cantools' strict encode does for a number), not a name.
 
     ``pack`` is generated source: per signal a range check, the raw value
     (cantools' ``numeric_scaled_to_raw`` written out for ``LinearConversion``,
@@ -52,8 +53,8 @@ class LinearPacker:
         terms = []
         for k, name in enumerate(signal_names):
             signal = message.get_signal_by_name(name)
-            if signal.byte_order != "little_endian" or signal.is_float or signal.choices:
-                raise ValueError(f"{message.name}.{name}: only little-endian integer signals without choices")
+            if signal.byte_order != "little_endian" or signal.is_float:
+                raise ValueError(f"{message.name}.{name}: only little-endian integer signals")
             conversion = signal.conversion
             slack = abs(conversion.scale) * _RANGE_SLACK_STEPS
             namespace[f"lo{k}"] = -float("inf") if signal.minimum is None else signal.minimum - slack

@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 import can
 
 from canbus import ids
-from canbus.codec import CellCodec, FrameRejected
+from canbus.codec import CellCodec, FrameRejected, WpsStatusFrame
 from canbus.crc import AliveCounter, Reject, next_counter
 from canbus.io import FrameRecorder
 from canbus.nodes.runner import LockstepRunner
@@ -49,7 +49,7 @@ _STATUS_FAULT = int(ids.Status.FAULT)
 _STATUS_FOLLOWING_ERROR = int(ids.Status.FOLLOWING_ERROR)
 _STATUS_ALARMS = _STATUS_FAULT | _STATUS_FOLLOWING_ERROR
 _FEEDBACK_FIRST, _FEEDBACK_LAST = ids.drive_feedback_id(1), ids.drive_feedback_id(ids.JOINT_COUNT)
-_WPS_STATUS, _EMCY, _HEARTBEAT = "wps_status", "emcy", "heartbeat"
+_EMCY, _HEARTBEAT = "emcy", "heartbeat"
 # Power-source faults the weld sequence handles itself (retries, restart policy).
 SEQUENCE_HANDLED_WPS_FAULTS = ("IGNITION_FAILED", "ARC_LOST")
 
@@ -123,7 +123,8 @@ class Controller:
         self.inputs.nodes_missing = tuple(name for name, _ in self._node_ids)
         self._channel = channel_name
         # What the controller does with a decoded frame of the other nodes, by message name.
-        self._frame_kinds = {"WpsStatus": _WPS_STATUS}
+        self._wps_status_id = self.codec.frame_id("WpsStatus")
+        self._frame_kinds = {}
         for message in self.codec.db.messages:
             if message.name.startswith("EMCY_") and message.name != "EMCY_Controller":
                 self._frame_kinds[message.name] = _EMCY
@@ -224,14 +225,15 @@ class Controller:
             if _FEEDBACK_FIRST <= frame_id <= _FEEDBACK_LAST and not msg.is_extended_id:
                 self._on_feedback(msg)
                 return
+            if frame_id == self._wps_status_id and not msg.is_extended_id:
+                self._on_wps(self.codec.decode_wps_status(msg))
+                return
             name, signals = self.codec.decode(msg, decode_choices=False)
         except FrameRejected as exc:
             self._reject(exc.rejection.reason)
             return
         kind = self._frame_kinds.get(name)
-        if kind is _WPS_STATUS:
-            self._on_wps(signals)
-        elif kind is _EMCY:
+        if kind is _EMCY:
             self._on_emcy(name[5:], signals)
         elif kind is _HEARTBEAT:
             self._heartbeat_seen[frame_id] = self._node_clock()
@@ -251,24 +253,24 @@ class Controller:
         if fe > self.counters.max_following_error_rad:
             self.counters.max_following_error_rad = fe
 
-    def _on_wps(self, signals: dict) -> None:
-        rejection = self._wps_alive.check(int(signals["Wps_Counter"]))
+    def _on_wps(self, status: WpsStatusFrame) -> None:
+        rejection = self._wps_alive.check(status.counter)
         if rejection is not None:
             self._reject(rejection.reason)
             return
         w = self.wps
-        w.state = self._choice("WpsStatus", "Wps_State", signals)
-        w.fault = self._choice("WpsStatus", "Wps_Fault", signals)
-        w.arc_established = signals["Wps_ArcEstablished"] == 1
-        w.wire_stick = signals["Wps_WireStick"] == 1
-        w.current_a, w.voltage_v = float(signals["Wps_Current"]), float(signals["Wps_Voltage"])
+        w.state = self._choice("WpsStatus", "Wps_State", status.state)
+        w.fault = self._choice("WpsStatus", "Wps_Fault", status.fault)
+        w.arc_established = status.arc_established == 1
+        w.wire_stick = status.wire_stick == 1
+        w.current_a, w.voltage_v = float(status.current_a), float(status.voltage_v)
         power_fault = w.state == WPS_FAULT_STATE and w.fault not in SEQUENCE_HANDLED_WPS_FAULTS
         self.inputs.arc = ArcFeedback(arc_established=w.arc_established, wire_stick=w.wire_stick,
                                       power_source_fault=power_fault)
 
-    def _choice(self, message: str, signal: str, signals: dict) -> str:
-        """The value-table name of a raw signal value (the DBC's VAL_ entry), else the number as text."""
-        raw = int(signals[signal])
+    def _choice(self, message: str, signal: str, raw: int) -> str:
+        """The value-table name of raw value ``raw`` of a signal (the DBC's VAL_ entry), else the number as text."""
+        raw = int(raw)
         names = self._choice_names.get((message, signal))
         if names is None:
             choices = self.codec.message(message).get_signal_by_name(signal).choices or {}
@@ -277,7 +279,7 @@ class Controller:
         return str(raw) if name is None else name
 
     def _on_emcy(self, node: str, signals: dict) -> None:
-        code = self._choice(f"EMCY_{node}", "EMCY_ErrorCode", signals)
+        code = self._choice(f"EMCY_{node}", "EMCY_ErrorCode", signals["EMCY_ErrorCode"])
         self.counters.emcy.append({"t_s": round(self.now_s(), 6), "node": node, "code": code,
                                    "register": int(signals["EMCY_ErrorRegister"])})
         if node.startswith("Drive") and code != "NO_ERROR":
@@ -345,10 +347,7 @@ class Controller:
         arc = self._arc_fields
         self._arc_age += 1
         if arc != self._last_arc or self._arc_age >= self._arc_period_ticks:
-            self._transmit(codec.encode("ArcCommand", {
-                "ArcCmd_Mode": int(out.arc_mode), "ArcCmd_Alive": self._arc_alive,
-                "ArcCmd_Current": arc[1], "ArcCmd_Voltage": arc[2], "ArcCmd_WireFeed": arc[3],
-                "ArcCmd_CraterCurrent": arc[4], "ArcCmd_CraterVoltage": arc[5], "ArcCmd_CraterWireFeed": arc[6]}))
+            self._transmit(codec.encode_arc_command(arc[0], self._arc_alive, *arc[1:]))
             self._arc_alive = next_counter(self._arc_alive)
             self._last_arc = arc
             self._arc_age = 0

@@ -56,6 +56,10 @@ class TorchPath:
         else:
             self._offset_mm = [0.0, 0.0, 0.0]
             return 1.0
+        if not self.weave.weaving:     # a zero offset: no seam frame needed (step still applies a pending change)
+            self.weave.step(None, None, abs(ds_mm))
+            self._offset_mm = [0.0, 0.0, 0.0]
+            return 1.0
         out = self.weave.step(self.seam.tangent(self._s_mm), self.seam.rotation(self._s_mm)[:, 2], abs(ds_mm))
         u = self._ramp
         self._offset_mm = (out.offset_mm * (u * u * (3.0 - 2.0 * u))).tolist()

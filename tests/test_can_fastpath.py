@@ -138,6 +138,59 @@ def test_decode_drive_feedback_equals_cantools(joint, raw_pos, word, counter, ra
                    expected[f"{p}_FollowingError"])
 
 
+@settings(max_examples=500, deadline=None)
+@given(st.binary(min_size=16, max_size=16), st.booleans())
+def test_decode_wps_status_equals_reference(payload, fix_crc):
+    """Random payloads (CRC made valid or not): the typed decode accepts exactly what the reference
+    accepts, with cantools' values, and otherwise raises the reference's reason."""
+    message = CODEC.message("WpsStatus")
+    if fix_crc:
+        payload = with_valid_crc(message, payload)
+    reason, expected = reference_decode(message, payload)
+    if reason is None:
+        got = CellCodec().decode_wps_status(frame(message, payload))
+        assert got == tuple(expected[name] for name in ("Wps_State", "Wps_Counter", "Wps_ArcEstablished",
+                                                       "Wps_WireStick", "Wps_GasValve", "Wps_Fault",
+                                                       "Wps_Current", "Wps_Voltage", "Wps_WireFeed"))
+    else:
+        with pytest.raises(FrameRejected) as info:
+            CellCodec().decode_wps_status(frame(message, payload))
+        assert info.value.rejection.reason is reason
+
+
+def test_decode_wps_status_rejects_other_frames_with_the_general_reasons():
+    good = CODEC.encode("WpsStatus", {"Wps_State": 3, "Wps_Counter": 1, "Wps_ArcEstablished": 1,
+                                      "Wps_WireStick": 0, "Wps_GasValve": 1, "Wps_Fault": 0, "Wps_Current": 180.0,
+                                      "Wps_Voltage": 22.0, "Wps_WireFeed": 6.5})
+    assert CODEC.decode_wps_status(good).state == 3
+    short = can.Message(arbitration_id=good.arbitration_id, data=good.data[:8], is_extended_id=False, is_fd=True)
+    extended = can.Message(arbitration_id=good.arbitration_id, data=good.data, is_extended_id=True, is_fd=True)
+    other = CODEC.encode("SYNC", {"SYNC_Counter": 1})
+    for msg, reason in ((short, Reject.LENGTH), (extended, Reject.UNKNOWN_ID), (other, Reject.UNKNOWN_ID)):
+        with pytest.raises(FrameRejected) as info:
+            CODEC.decode_wps_status(msg)
+        assert info.value.rejection.reason is reason
+
+
+@settings(max_examples=500, deadline=None)
+@given(st.integers(0, 5), st.integers(0, 255), st.integers(0, 6000), st.integers(0, 6000), st.integers(0, 3000),
+       st.integers(0, 6000), st.integers(0, 6000), st.integers(0, 3000))
+def test_encode_arc_command_equals_cantools(mode, alive, current, voltage, wire, c_current, c_voltage, c_wire):
+    """The fast ArcCommand encoder gives the generic (cantools strict) encoder's bytes, CRC included."""
+    values = (mode, alive, current / 10, voltage / 100, wire / 100, c_current / 10, c_voltage / 100, c_wire / 100)
+    names = ("ArcCmd_Mode", "ArcCmd_Alive", "ArcCmd_Current", "ArcCmd_Voltage", "ArcCmd_WireFeed",
+             "ArcCmd_CraterCurrent", "ArcCmd_CraterVoltage", "ArcCmd_CraterWireFeed")
+    message = CODEC.message("ArcCommand")
+    expected = with_valid_crc(message, message.encode({**dict(zip(names, values)), "ArcCmd_Crc": 0}, strict=True))
+    assert bytes(CODEC.encode_arc_command(*values).data) == expected
+
+
+def test_encode_arc_command_raises_cantools_error_out_of_range():
+    from cantools.database import EncodeError
+    with pytest.raises(EncodeError):
+        CODEC.encode_arc_command(2, 0, 601.0, 22.0, 6.5, 120.0, 18.0, 4.0)
+
+
 def test_memo_follows_the_payload_and_the_frame_kind():
     codec = CellCodec()
     a = codec.encode("SYNC", {"SYNC_Counter": 3})

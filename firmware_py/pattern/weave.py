@@ -80,6 +80,11 @@ class WeaveGenerator:
     def params(self) -> WeaveParams:
         return self._cfg.params
 
+    @property
+    def weaving(self) -> bool:
+        """Whether the current settings weave; if not, ``step`` ignores its seam frame (may be None)."""
+        return self._cfg.shape is not None
+
     def _configure(self, params: WeaveParams) -> _Config:
         params.validate(self.tick_s, self.travel_speed_mm_s, self._prefix)
         trig = self.trig
