@@ -4,7 +4,8 @@ Prints, on the same random poses in the same run:
 - closed form single pose: ``robot.ik`` (numpy path), the plain-float
   solver for all branches, and the per-tick ``ik_nearest`` (pruned search
   for the in-limit branch nearest the reference) with numpy and with float
-  arguments (``ik_nearest_scalar``);
+  arguments (``ik_nearest_scalar``), the latter side by side on the
+  pure-Python path and on the C core (``_nearest_core``);
 - closed form vectorised: ``robot.ik_batch`` over a batch, per pose;
 - general 6R single pose (Raghavan–Roth / Manocha–Canny): manocha1994,
   a random general arm, ninh2022 (spherical-wrist column grouping);
@@ -23,7 +24,7 @@ import time
 
 import numpy as np
 
-from firmware_py.kinematics import DHRobot, builtin_robot
+from firmware_py.kinematics import DHRobot, builtin_robot, dh
 from firmware_py.transforms import pose_error
 
 FK_TOL = 1e-9
@@ -40,6 +41,17 @@ def median_us(fn, items, repeat: int = 1) -> float:
             times.append(time.perf_counter() - t0)
         best = min(best, float(np.median(times)))
     return best * 1e6
+
+
+def python_path_robot() -> DHRobot:
+    """A ninh2022 arm whose per-tick IK takes the pure-Python reference, as when the C core is not built."""
+    saved, dh._nearest_core = dh._nearest_core, None
+    try:
+        robot = builtin_robot("ninh2022")
+        _ = robot._nearest_search  # evaluated and cached now: stays on the Python path
+    finally:
+        dh._nearest_core = saved
+    return robot
 
 
 def random_poses(robot: DHRobot, n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -65,8 +77,15 @@ def bench_weldemu(n: int, batch: int) -> None:
            median_us(lambda k: solver.solve_fast(flange_rows[k], 0.0, 0.0), range(n), 3))
     report("closed form, ik_nearest (per-tick: nearest in-limit branch)",
            median_us(lambda k: ninh.ik_nearest(poses[k], q[k]), range(n), 3))
-    report("closed form, ik_nearest_scalar (same, float lists)",
-           median_us(lambda k: ninh.ik_nearest_scalar(pose_rows[k], q_lists[k]), range(n), 3))
+    scalar_us = {path: median_us(lambda k, r=robot: r.ik_nearest_scalar(pose_rows[k], q_lists[k]), range(n), 3)
+                 for path, robot in (("Python", python_path_robot()), ("C", ninh))}
+    if dh._nearest_core is None:
+        report("closed form, ik_nearest_scalar (float lists; C core not built)", scalar_us["Python"])
+    else:
+        search_us = median_us(lambda k: ninh._nearest_search(flange_rows[k], q_lists[k]), range(n), 3)
+        print(f"{'closed form, ik_nearest_scalar (float lists): Python | C':<58s} {scalar_us['Python']:10.1f} µs | "
+              f"{scalar_us['C']:.2f} µs  ({scalar_us['Python'] / scalar_us['C']:.1f}× faster; "
+              f"C search alone {search_us:.2f} µs)")
     _, big = random_poses(ninh, batch, 2)
     times = []
     for _ in range(5):

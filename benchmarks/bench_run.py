@@ -8,6 +8,9 @@ in-process in a ``LockstepRunner``, lockstep clock) and prints, from one run:
 * tick compute p50/p99/max (µs): the controller's own work per tick as
   ``Controller.tick`` measures it (read → sequencer/motion/weave/IK → send);
 * lockstep speed: emulated seconds / wall seconds of ``Controller.run``;
+* wall time per tick outside the controller's compute (nodes, bus, loop);
+* the bus floor: python-can's virtual bus carrying one tick's frames with no
+  computation at all, timed after the run;
 * this machine's own timing tail: p99/p50 of a fixed pure-Python workload
   timed after the run, to compare with the compute p99/p50;
 * the per-stage split (median µs per tick): nodes step (``LockstepRunner.step``),
@@ -76,6 +79,48 @@ def _machine_tail(samples: int = 20_000) -> tuple[float, float, float]:
     return p50 * 1e-3, durations[int(samples * 0.99)] / p50, durations[int(samples * 0.999)] / p50
 
 
+def _bus_floor(ticks: int = 5000) -> tuple[float, float]:
+    """(median, mean) µs per tick of python-can's virtual bus carrying one lockstep tick's frames
+    and nothing else: the controller's bus sends JointSetpoints and SYNC (plus an ArcCommand every
+    4th tick), the nodes' bus drains them, sends six DriveFeedback (plus a WpsStatus every 4th tick),
+    and the controller's bus drains those; every drain ends with the empty receive, as in the loop."""
+    import can
+
+    from canbus.codec import CellCodec
+
+    codec = CellCodec()
+    to_nodes = [codec.encode_joint_setpoints([0.1] * 6, [15] * 6, 1), codec.encode_sync(1)]
+    arc = codec.encode_arc_command(2, 1, 180.0, 22.0, 6.5, 120.0, 18.0, 4.0)
+    to_controller = [codec.encode_drive_feedback(j, 0.1, 0x1237, 1, 0.0) for j in range(1, 7)]
+    status = codec.encode("WpsStatus", {"Wps_State": 3, "Wps_Counter": 1, "Wps_ArcEstablished": 1,
+                                        "Wps_WireStick": 0, "Wps_GasValve": 1, "Wps_Fault": 0,
+                                        "Wps_Current": 180.0, "Wps_Voltage": 22.0, "Wps_WireFeed": 6.5})
+    controller_bus = can.Bus(interface="virtual", channel="bench-bus-floor", fd=True)
+    nodes_bus = can.Bus(interface="virtual", channel="bench-bus-floor", fd=True)
+    clock = time.perf_counter_ns
+    durations = []
+    try:
+        for k in range(ticks):
+            started = clock()
+            for msg in to_nodes:
+                controller_bus.send(msg)
+            if k % 4 == 0:
+                controller_bus.send(arc)
+            while nodes_bus.recv(timeout=0) is not None:
+                pass
+            for msg in to_controller:
+                nodes_bus.send(msg)
+            if k % 4 == 2:
+                nodes_bus.send(status)
+            while controller_bus.recv(timeout=0) is not None:
+                pass
+            durations.append(clock() - started)
+    finally:
+        controller_bus.shutdown()
+        nodes_bus.shutdown()
+    return statistics.median(durations) * 1e-3, statistics.fmean(durations) * 1e-3
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--program", default=str(DEFAULT_PROGRAM))
@@ -136,8 +181,14 @@ def main() -> int:
     print(f"pre-flight         {preflight_s:.2f} s")
     print(f"tick compute       p50 {compute['p50']:.1f} us  p99 {compute['p99']:.1f} us  max {compute['max']:.1f} us")
     print(f"lockstep speed     {emulated_s / ctrl.wall_s:.2f}x real time")
+    outside_us = (ctrl.wall_s / report["ticks"] - ctrl.compute.samples_ns.mean() * 1e-9) * 1e6
+    print(f"outside compute    {outside_us:.1f} us per tick of wall time outside the controller's compute "
+          f"(nodes, bus, loop); 10x real time allows 100 us for everything")
     print(f"missed feedback    {report['missed_feedback']}  rejected {report['rejected_frames']}")
     print("per-stage median (us/tick): " + "  ".join(f"{name} {_median_us(s):.1f}" for name, s in stages.items()))
+    floor_median, floor_mean = _bus_floor()
+    print(f"bus floor          {floor_median:.1f} us median, {floor_mean:.1f} us mean per tick: python-can's virtual "
+          "bus carrying one tick's frames, no computation")
     p50, p99_ratio, p999_ratio = _machine_tail()
     print(f"machine tail       fixed {p50:.1f} us workload: p99 {p99_ratio:.1f}x p50, p99.9 {p999_ratio:.1f}x p50")
     return 0

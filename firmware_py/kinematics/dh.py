@@ -12,6 +12,7 @@ Conventions
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -22,6 +23,11 @@ from firmware_py.kinematics.angles import wrap_to_pi
 from firmware_py.kinematics.errors import KinematicsError
 from firmware_py.kinematics.nearest import follow_branch, nearest_closed_form, select_nearest, unreachable_error
 from firmware_py.transforms import invert_transform
+
+try:  # C copy of nearest_closed_form, bit for bit (built by pip install on CPython 3.11)
+    from firmware_py.kinematics import _nearest_core
+except ImportError:  # not built: the Python reference gives the same results, slower
+    _nearest_core = None
 
 Array = NDArray[np.float64]
 
@@ -265,13 +271,22 @@ class DHRobot:
     def _nearest_closed_form(self, flange_rows: list[list[float]], q_ref: list[float]) -> list[float]:
         """The in-limit closed-form solution nearest ``q_ref`` (6 floats, rad) for a flange pose
         given as rows of floats; raises :class:`UnreachablePoseError` as :func:`select_nearest`."""
-        best = nearest_closed_form(self._closed_form, flange_rows, q_ref, self._joint_maps)
+        best = self._nearest_search(flange_rows, q_ref)
         if best is None:  # rare: every branch, for the error message
             theta_ref = self.dh_angles(q_ref)
             theta = self._closed_form.solve_fast(flange_rows, float(theta_ref[0]), float(theta_ref[3]))
             raise unreachable_error(self.joints_from_dh(np.array(theta).reshape(-1, 6)), np.array(q_ref),
                                     self.limits)
         return best
+
+    @cached_property
+    def _nearest_search(self) -> Callable[[list[list[float]], list[float]], list[float] | None]:
+        """``nearest_closed_form`` bound to this arm's solver and joint maps: the C core
+        (``_nearest_core.NearestCore``) when it is built, else the Python reference."""
+        solver, joints = self._closed_form, self._joint_maps
+        if _nearest_core is None:
+            return lambda flange_rows, q_ref: nearest_closed_form(solver, flange_rows, q_ref, joints)
+        return _nearest_core.NearestCore(solver, joints).nearest
 
     @cached_property
     def _tool_is_identity(self) -> bool:
