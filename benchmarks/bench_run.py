@@ -99,21 +99,18 @@ def _bus_floor(ticks: int = 5000) -> tuple[float, float]:
     nodes_bus = can.Bus(interface="virtual", channel="bench-bus-floor", fd=True)
     clock = time.perf_counter_ns
     durations = []
+
+    def hop(sender: can.BusABC, receiver: can.BusABC, frames: list) -> None:
+        for msg in frames:
+            sender.send(msg)
+        while receiver.recv(timeout=0) is not None:
+            pass
+
     try:
         for k in range(ticks):
             started = clock()
-            for msg in to_nodes:
-                controller_bus.send(msg)
-            if k % 4 == 0:
-                controller_bus.send(arc)
-            while nodes_bus.recv(timeout=0) is not None:
-                pass
-            for msg in to_controller:
-                nodes_bus.send(msg)
-            if k % 4 == 2:
-                nodes_bus.send(status)
-            while controller_bus.recv(timeout=0) is not None:
-                pass
+            hop(controller_bus, nodes_bus, to_nodes + [arc] if k % 4 == 0 else to_nodes)
+            hop(nodes_bus, controller_bus, to_controller + [status] if k % 4 == 2 else to_controller)
             durations.append(clock() - started)
     finally:
         controller_bus.shutdown()
