@@ -73,12 +73,11 @@ class LinearPacker:
         arguments = ", ".join(f"v{k}" for k in range(len(signal_names)))
         source = (f"def pack(values):\n    {arguments}{',' if len(signal_names) == 1 else ''} = values\n"
                   + "\n".join(lines) + f"\n    return ({' | '.join(terms)}).to_bytes({message.length}, 'little')\n")
-        exec(compile(source, f"<LinearPacker {message.name}>", "exec"), namespace)
         self.message_name = message.name
         self.length = message.length
         self.signal_names = tuple(signal_names)
         self.source = source
-        self.pack = namespace["pack"]
+        self.pack = _compiled("LinearPacker", message, source, namespace, "pack")
         """``pack(values) -> bytes`` for physical ``values`` (order ``signal_names``).
 
         Raises cantools' ``EncodeError`` for a value outside the DBC range,
@@ -87,6 +86,13 @@ class LinearPacker:
 
     def _out_of_range(self, name: str, value: float, low: float, high: float) -> None:
         raise EncodeError(f'{self.message_name}: signal "{name}" value {value} outside [{low}, {high}]')
+
+
+def _compiled(kind: str, message: Message, source: str, namespace: dict[str, object], name: str):
+    """The function ``name`` defined by generated ``source`` (run in ``namespace``); its code is
+    labelled ``<kind message>`` in tracebacks and profiles."""
+    exec(compile(source, f"<{kind} {message.name}>", "exec"), namespace)
+    return namespace[name]
 
 
 def _supported(message: Message) -> None:
@@ -138,12 +144,10 @@ class LinearUnpacker:
             items.append(f"{signal.name!r}: {_scaled_expression(message, signal, k, constants)}")
         source = ("def unpack(data):\n    w = int.from_bytes(data, 'little')\n"
                   f"    return {{{', '.join(items)}}}\n")
-        namespace = dict(constants)
-        exec(compile(source, f"<LinearUnpacker {message.name}>", "exec"), namespace)
         self.message_name = message.name
         self.length = message.length
         self.source = source
-        self.unpack = namespace["unpack"]
+        self.unpack = _compiled("LinearUnpacker", message, source, dict(constants), "unpack")
         """``unpack(data) -> {signal name: value}`` (raw for identity signals, else ``raw * scale + offset``)."""
 
 
@@ -180,12 +184,11 @@ class TupleUnpacker:
             raise ValueError(f"{message.name}: no signal {exc.args[0]}") from None
         lines.append(f"    return ({', '.join(returned)}{',' if len(returned) == 1 else ''})")
         source = "\n".join(lines) + "\n"
-        exec(compile(source, f"<TupleUnpacker {message.name}>", "exec"), namespace)
         self.message_name = message.name
         self.length = message.length
         self.signal_names = tuple(signal_names)
         self.source = source
-        self.unpack = namespace["unpack"]
+        self.unpack = _compiled("TupleUnpacker", message, source, namespace, "unpack")
         """``unpack(data) -> tuple | None`` (see the class docstring)."""
 
 

@@ -56,20 +56,26 @@ def test_log_round_trip(tmp_path, suffix):
         assert CODEC.decode(got)[0] == CODEC.decode(sent)[0]
 
 
-def test_deferred_recorder_writes_at_write_pending_with_the_stamps_of_recording(tmp_path):
+def test_deferred_recorder_writes_at_write_pending_with_the_stamps_of_recording(tmp_path, monkeypatch):
     frames = cell_frames()
     with FrameRecorder(tmp_path / "now.log", clock=EmulatedClock()) as immediate:
         for k, frame in enumerate(frames):
             (immediate.on_message_received if k % 2 else immediate.record_sent)(frame)
     deferred = FrameRecorder(tmp_path / "later.log", clock=EmulatedClock(), deferred=True)
+    # Count what reaches python-can's log writer: nothing may before write_pending (no I/O in the tick).
+    handed: list[can.Message] = []
+    writer_receive = deferred._writer.on_message_received
+    monkeypatch.setattr(deferred._writer, "on_message_received", lambda m: (handed.append(m), writer_receive(m)))
     for k, frame in enumerate(frames[:3]):
         (deferred.on_message_received if k % 2 else deferred.record_sent)(frame)
+    assert handed == []
     deferred.write_pending()
-    written = len(list(read_log(tmp_path / "later.log")))   # the Logger may buffer: at most what was recorded
+    assert len(handed) == 3
     for k, frame in enumerate(frames[3:], start=3):
         (deferred.on_message_received if k % 2 else deferred.record_sent)(frame)
+    assert len(handed) == 3
     deferred.stop()                                             # writes the rest
-    assert written <= 3 and deferred.count == len(frames)
+    assert len(handed) == deferred.count == len(frames)
     assert (tmp_path / "later.log").read_text() == (tmp_path / "now.log").read_text()
 
 
