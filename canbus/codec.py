@@ -264,8 +264,6 @@ class CellCodec:
         self._sp_packer = LinearPacker(sp, sp_signals)
         self._sp_unpack = TupleUnpacker(sp, sp_signals).unpack
         self._sp_length = sp.length
-        # The last accepted JointSetpoints payload and its frame: six drives decode the same frame.
-        self._sp_memo: tuple[bytes, JointSetpointsFrame | None] = (b"", None)
         sync = self.message("SYNC")
         self._sync_id = sync.frame_id
         self._sync_pack = LinearPacker(sync, ["SYNC_Counter"]).pack
@@ -485,16 +483,11 @@ class CellCodec:
 
     def decode_joint_setpoints(self, msg: can.Message) -> JointSetpointsFrame:
         """The JointSetpoints in ``msg``; raises ``FrameRejected`` (id, length, CRC, range)."""
-        memo_data, memo_frame = self._sp_memo
-        if (msg.data == memo_data and msg.arbitration_id == self._sp_id and not msg.is_extended_id
-                and not msg.is_error_frame and not msg.is_remote_frame):
-            return memo_frame
+        # No memo here: in lockstep the six drives share one decode per frame (nodes.base.ReceivedFrame).
         values = self._fast_values(msg, self._sp_id, self._sp_length, self._sp_crc, self._sp_unpack)
         if values is not None:
             n = ids.JOINT_COUNT
-            typed = JointSetpointsFrame(values[:n], values[n:2 * n], values[2 * n])
-            self._sp_memo = (bytes(msg.data), typed)
-            return typed
+            return JointSetpointsFrame(values[:n], values[n:2 * n], values[2 * n])
         # Rejected, or not a JointSetpoints frame: the general path names the reason.
         outcome = self._checked_outcome(msg, self._sp_id_set, "JointSetpoints")
         typed = outcome.typed
