@@ -26,8 +26,8 @@ from firmware_py.kinematics.angles import HALF_INV_PI
 from firmware_py.kinematics.nearest import nearest_closed_form
 from firmware_py.transforms import pose_mm_deg
 
-if sys.implementation.name != "cpython" or sys.version_info[:2] != (3, 11):
-    pytest.skip("the C core is built for CPython 3.11 only (setup.py)", allow_module_level=True)
+if sys.implementation.name != "cpython":
+    pytest.skip("the C core uses CPython's C API (setup.py builds it on CPython only)", allow_module_level=True)
 from firmware_py.kinematics import _nearest_core  # built by pip install: a failure to import here is real
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"

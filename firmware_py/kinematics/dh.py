@@ -24,7 +24,7 @@ from firmware_py.kinematics.errors import KinematicsError
 from firmware_py.kinematics.nearest import follow_branch, nearest_closed_form, select_nearest, unreachable_error
 from firmware_py.transforms import invert_transform
 
-try:  # C copy of nearest_closed_form, bit for bit (built by pip install on CPython 3.11)
+try:  # C copy of nearest_closed_form, bit for bit (built by pip install on CPython)
     from firmware_py.kinematics import _nearest_core
 except ImportError:  # not built: the Python reference gives the same results, slower
     _nearest_core = None
