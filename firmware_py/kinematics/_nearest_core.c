@@ -16,6 +16,7 @@
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 #include <math.h>
+#include <stddef.h>
 
 #ifdef __FAST_MATH__
 #error "-ffast-math breaks the bit-for-bit equality with the Python reference"
@@ -516,12 +517,21 @@ static int read_attr_floats(PyObject *obj, const char *name, Py_ssize_t n, doubl
 static PyObject *NearestCore_new(PyTypeObject *type, PyObject *args, PyObject *kwds)
 {
     static char *keywords[] = {"solver", "joints", NULL};
-    static const char *scalars[] = {"a1", "a2", "a6", "d1", "d6", "h", "rho3", "phi3",
-                                    "a2_sq", "rho3_sq", "two_a2_rho3", "sign5"};
+    /* ClosedFormSolver attribute -> field of NearestCore */
+    static const struct {
+        const char *name;
+        size_t offset;
+    } scalars[] = {
+        {"a1", offsetof(NearestCore, a1)},           {"a2", offsetof(NearestCore, a2)},
+        {"a6", offsetof(NearestCore, a6)},           {"d1", offsetof(NearestCore, d1)},
+        {"d6", offsetof(NearestCore, d6)},           {"h", offsetof(NearestCore, h)},
+        {"rho3", offsetof(NearestCore, rho3)},       {"phi3", offsetof(NearestCore, phi3)},
+        {"a2_sq", offsetof(NearestCore, a2_sq)},     {"rho3_sq", offsetof(NearestCore, rho3_sq)},
+        {"two_a2_rho3", offsetof(NearestCore, two_a2_rho3)}, {"sign5", offsetof(NearestCore, sign5)},
+    };
     PyObject *solver, *joints, *joints_fast;
     NearestCore *self;
-    double *scalar_fields[12];
-    int i;
+    size_t i;
 
     if (!PyArg_ParseTupleAndKeywords(args, kwds, "OO:NearestCore", keywords, &solver, &joints)) {
         return NULL;
@@ -530,20 +540,8 @@ static PyObject *NearestCore_new(PyTypeObject *type, PyObject *args, PyObject *k
     if (self == NULL) {
         return NULL;
     }
-    scalar_fields[0] = &self->a1;
-    scalar_fields[1] = &self->a2;
-    scalar_fields[2] = &self->a6;
-    scalar_fields[3] = &self->d1;
-    scalar_fields[4] = &self->d6;
-    scalar_fields[5] = &self->h;
-    scalar_fields[6] = &self->rho3;
-    scalar_fields[7] = &self->phi3;
-    scalar_fields[8] = &self->a2_sq;
-    scalar_fields[9] = &self->rho3_sq;
-    scalar_fields[10] = &self->two_a2_rho3;
-    scalar_fields[11] = &self->sign5;
-    for (i = 0; i < 12; i++) {
-        if (read_attr_float(solver, scalars[i], scalar_fields[i]) < 0) {
+    for (i = 0; i < sizeof scalars / sizeof scalars[0]; i++) {
+        if (read_attr_float(solver, scalars[i].name, (double *)((char *)self + scalars[i].offset)) < 0) {
             goto fail;
         }
     }
