@@ -22,8 +22,9 @@ packer generated from the DBC layout (``canbus.packer.SignalPacker``) that
 handles the plain, valid case bit-exact with cantools and hands anything
 else to cantools (which then encodes or raises). Decoding with
 ``decode_choices=False`` (the receivers' path) uses a decoder generated from
-the DBC layout (``canbus.packer.LinearUnpacker``, bit-exact with cantools'
-``Message.decode``; ``decode_choices=True`` stays on cantools). ``check`` and
+the DBC layout (``canbus.packer.TupleUnpacker``, bit-exact with cantools'
+``Message.decode``, range checks included; ``decode_choices=True`` stays on
+cantools). ``check`` and
 the decoders are pure functions of the frame's id, flags and payload, and the
 same frame reaches several receivers (six drives decode every SYNC and
 JointSetpoints), so the outcome for the latest frame of each DBC id is kept
@@ -48,7 +49,7 @@ from cantools.database.namedsignalvalue import NamedSignalValue
 
 from canbus import ids
 from canbus.crc import Reject, Rejection, frame_crc
-from canbus.packer import LinearPacker, LinearUnpacker, SignalPacker, TupleUnpacker
+from canbus.packer import LinearPacker, SignalPacker, TupleUnpacker
 from weldemu.errors import UserError
 
 DEFAULT_DBC_PATH = Path(__file__).resolve().parent.parent / "dbc" / "weld_cell.dbc"
@@ -182,9 +183,8 @@ class _Layout(NamedTuple):
     crc_slice: slice | None     # bytes of the CRC field
     crc_name: str | None        # its signal
     ranges: tuple[tuple[str, float, float, frozenset[int] | None], ...]
-    unpacker: LinearUnpacker | None   # None: the message's layout needs cantools
     packer: SignalPacker | None
-    checked: TupleUnpacker | None     # every signal, decoded and range-checked in one call
+    checked: TupleUnpacker | None     # every signal, decoded and range-checked in one call; None: needs cantools
 
 
 def _generated(kind: Callable, message: Message):
@@ -251,8 +251,7 @@ class CellCodec:
         for message in self.db.messages:
             crc_name = next((sg.name for sg in message.signals if sg.name.endswith(CRC_SUFFIX)), None)
             layout = _Layout(message, _crc_slice(message), crc_name, _ranges(message),
-                             _generated(LinearUnpacker, message), _generated(SignalPacker, message),
-                             _generated(_all_signals_unpacker, message))
+                             _generated(SignalPacker, message), _generated(_all_signals_unpacker, message))
             self._by_id[message.frame_id] = layout
             self._by_name[message.name] = layout
         sp = self.message("JointSetpoints")
@@ -374,7 +373,7 @@ class CellCodec:
             return outcome
         frame_id = msg.arbitration_id
         layout = self._by_id.get(frame_id)
-        if layout is None or layout.unpacker is None or msg.is_extended_id:
+        if layout is None or layout.checked is None or msg.is_extended_id:
             return None
         data = bytes(msg.data)
         check_rejection = rejection = self._check(msg)
@@ -383,8 +382,8 @@ class CellCodec:
             values = layout.checked.unpack(data)
             if values is not None:
                 signals = dict(zip(layout.checked.signal_names, values))
-            else:   # some signal out of range: the general check names it
-                rejection = self._range_rejection(layout, layout.unpacker.unpack(data))
+            else:   # some signal out of range (rare): cantools' values, and the general check names it
+                rejection = self._range_rejection(layout, layout.message.decode(data, decode_choices=False))
         outcome = _Outcome(msg, data, check_rejection, rejection, signals)
         self._outcomes[frame_id] = outcome
         return outcome

@@ -9,12 +9,11 @@ it. The shifts, masks and scalings below are read from the cantools
 
 * ``LinearPacker`` converts with cantools' own ``numeric_scaled_to_raw`` so
   rounding is identical;
-* ``LinearUnpacker`` computes ``raw * scale + offset`` exactly as cantools'
+* ``TupleUnpacker`` computes ``raw * scale + offset`` exactly as cantools'
   ``Linear(Integer)Conversion.raw_to_scaled`` does (the raw value for an
-  ``IdentityConversion``), in the order of ``message.signals``, i.e. the
-  dict ``Message.decode(data, decode_choices=False)`` returns;
-* ``TupleUnpacker`` computes the same values with the receiver's range and
-  value-table checks folded in, returning a tuple (the per-tick frames).
+  ``IdentityConversion``), i.e. the values ``Message.decode(data,
+  decode_choices=False)`` returns, with the receiver's range and
+  value-table checks folded in, and returns a tuple.
 
 Tests (``tests/test_can_fastpath.py``) check both bit-exact against cantools
 over random values (``hypothesis``).
@@ -122,40 +121,11 @@ def _scaled_expression(message: Message, signal, k: int, constants: dict[str, ob
     return raw
 
 
-class LinearUnpacker:
-    """Decode every signal of ``message`` as ``Message.decode(data, decode_choices=False)`` does.
-
-    Values come back scaled (value tables not applied: raw numbers). Only
-    little-endian integer signals of a non-multiplexed message are
-    supported; anything else raises ``ValueError`` at construction (callers
-    then keep cantools). ``unpack`` does not check the length: the caller does.
-
-    ``unpack`` is generated Python source, one expression per signal, with
-    the shifts and masks as literals and each scale and offset bound as the
-    cantools conversion's own number object (so ``raw * scale + offset`` is
-    the very operation cantools performs).
-    """
-
-    def __init__(self, message: Message) -> None:
-        _supported(message)
-        constants: dict[str, object] = {}
-        items = []
-        for k, signal in enumerate(message.signals):
-            items.append(f"{signal.name!r}: {_scaled_expression(message, signal, k, constants)}")
-        source = ("def unpack(data):\n    w = int.from_bytes(data, 'little')\n"
-                  f"    return {{{', '.join(items)}}}\n")
-        self.message_name = message.name
-        self.length = message.length
-        self.source = source
-        self.unpack = _compiled("LinearUnpacker", message, source, dict(constants), "unpack")
-        """``unpack(data) -> {signal name: value}`` (raw for identity signals, else ``raw * scale + offset``)."""
-
-
 class TupleUnpacker:
     """Decode and range-check ``message`` in one generated function, for the typed tick paths.
 
     ``unpack(data)`` returns the values of ``signal_names`` as a tuple, each
-    computed exactly as :class:`LinearUnpacker` does, or ``None`` when any
+    computed exactly as cantools decodes it (``_scaled_expression``), or ``None`` when any
     signal of the message (named or not) is outside its DBC range (with
     cantools' slack) or its value table: the caller then takes the general
     path, which names the offending signal. No dict, no per-frame objects

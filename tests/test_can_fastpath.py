@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 from canbus import ids
 from canbus.codec import CellCodec, FrameRejected
 from canbus.crc import Reject, frame_crc
-from canbus.packer import LinearUnpacker, TupleUnpacker
+from canbus.packer import TupleUnpacker
 
 CODEC = CellCodec()
 MESSAGES = [m.name for m in CODEC.db.messages]
@@ -52,18 +52,6 @@ def with_valid_crc(message, data: bytes) -> bytes:
 
 def frame(message, data: bytes) -> can.Message:
     return can.Message(arbitration_id=message.frame_id, data=data, is_extended_id=False, is_fd=True)
-
-
-@pytest.mark.parametrize("name", MESSAGES)
-@settings(max_examples=300, deadline=None)
-@given(data=st.data())
-def test_unpacker_equals_cantools_decode(name, data):
-    message = CODEC.message(name)
-    payload = data.draw(st.binary(min_size=message.length, max_size=message.length))
-    expected = message.decode(payload, decode_choices=False)
-    got = LinearUnpacker(message).unpack(payload)
-    assert list(got.items()) == list(expected.items())
-    assert [type(v) for v in got.values()] == [type(v) for v in expected.values()]
 
 
 @pytest.mark.parametrize("name", MESSAGES)
