@@ -309,8 +309,8 @@ class Controller:
                     seq.abort(f"following_error: joint {j + 1}")
                     return
         seen = self._heartbeat_seen
-        if seen and self._node_clock() - min(seen.values()) > self.heartbeat_timeout_s:
-            now = self._node_clock()
+        now = self._node_clock() if seen else 0.0
+        if seen and now - min(seen.values()) > self.heartbeat_timeout_s:
             for name, frame_id in self._node_ids:
                 last = seen.get(frame_id)
                 if last is not None and now - last > self.heartbeat_timeout_s:

@@ -63,19 +63,13 @@ class ReceivedFrame:
         """Raw signal values (``decode(msg, decode_choices=False)``); ``None`` if rejected."""
         if self._signals is None:
             self._signals = _verdict(lambda msg: self.codec.decode(msg, decode_choices=False)[1], self.msg)
-        signals, rejection = self._signals
-        if rejection is not None:
-            rejected[rejection.reason] += 1
-        return signals
+        return _counted(self._signals, rejected)
 
     def setpoints(self, rejected: collections.Counter[Reject]) -> JointSetpointsFrame | None:
         """``decode_joint_setpoints(msg)``; ``None`` if rejected."""
         if self._setpoints is None:
             self._setpoints = _verdict(self.codec.decode_joint_setpoints, self.msg)
-        setpoints, rejection = self._setpoints
-        if rejection is not None:
-            rejected[rejection.reason] += 1
-        return setpoints
+        return _counted(self._setpoints, rejected)
 
 
 def _verdict(decode: Callable[[can.Message], object], msg: can.Message) -> tuple[object, Rejection | None]:
@@ -83,6 +77,14 @@ def _verdict(decode: Callable[[can.Message], object], msg: can.Message) -> tuple
         return decode(msg), None
     except FrameRejected as exc:
         return None, exc.rejection
+
+
+def _counted(verdict: tuple[object, Rejection | None], rejected: collections.Counter[Reject]):
+    """The decoded value of ``verdict``, or ``None`` with its rejection counted in ``rejected``."""
+    value, rejection = verdict
+    if rejection is not None:
+        rejected[rejection.reason] += 1
+    return value
 
 
 Handler = Callable[[ReceivedFrame, float], None]
