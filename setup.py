@@ -17,6 +17,8 @@ if sys.implementation.name == "cpython":
     ext_modules.append(Extension("firmware_py.kinematics._nearest_core",
                                  sources=["firmware_py/kinematics/_nearest_core.c"],
                                  extra_compile_args=BIT_EXACT_FLAGS, libraries=["m"], optional=True))
+    ext_modules.append(Extension("canbus.nodes._drive_bank", sources=["canbus/nodes/_drive_bank.c"],
+                                 extra_compile_args=BIT_EXACT_FLAGS, libraries=["m"], optional=True))
 else:
     print(f"weldemu: C IK core not built for {sys.implementation.name} (it uses CPython's C API); "
           "the Python path is used", file=sys.stderr)

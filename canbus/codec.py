@@ -486,6 +486,15 @@ class CellCodec:
         n = ids.JOINT_COUNT
         return JointSetpointsFrame(values[:n], values[n:2 * n], values[2 * n])
 
+    def df_packer(self, joint: int) -> LinearPacker:
+        """The packer of DriveFeedback<joint> (signals ActualPos, Statusword, Counter, FollowingError)."""
+        return self._df_packers[joint]
+
+    @property
+    def following_error_limits_rad(self) -> tuple[float, float]:
+        """The DF<n>_FollowingError field range, to which senders saturate."""
+        return self._fe_limits_rad
+
     def saturate_following_error(self, following_error_rad: float) -> float:
         """Clamp to the DF<n>_FollowingError field range (the DBC says senders saturate)."""
         low, high = self._fe_limits_rad

@@ -122,12 +122,14 @@ class LinearPacker:
                                         "_pack": struct.Struct(_struct_format(message, items, False)).pack}
         lines = []
         raws: dict[str, str] = {}
+        ranges = []
         for k, name in enumerate(signal_names):
             signal = message.get_signal_by_name(name)
             conversion = signal.conversion
             slack = abs(conversion.scale) * _RANGE_SLACK_STEPS
             namespace[f"lo{k}"] = -float("inf") if signal.minimum is None else signal.minimum - slack
             namespace[f"hi{k}"] = float("inf") if signal.maximum is None else signal.maximum + slack
+            ranges.append((namespace[f"lo{k}"], namespace[f"hi{k}"]))
             lines.append(f"    if not lo{k} <= v{k} <= hi{k}: _out_of_range({name!r}, v{k}, lo{k}, hi{k})")
             if type(conversion) is LinearConversion:
                 namespace[f"s{k}"], namespace[f"o{k}"] = conversion.scale, conversion.offset
@@ -154,6 +156,9 @@ class LinearPacker:
         self.message_name = message.name
         self.length = message.length
         self.signal_names = tuple(signal_names)
+        self.ranges: tuple[tuple[float, float], ...] = tuple(ranges)
+        """Per signal, the (low, high) physical values ``pack`` accepts (the DBC range with
+        cantools' slack)."""
         self.source = source
         self.pack = _compiled("LinearPacker", message, source, namespace, "pack")
         """``pack(values) -> bytes`` for physical ``values`` (order ``signal_names``).

@@ -133,17 +133,26 @@ class CanNode:
             return
         handler(frame, now_s)
 
-    def poll(self, now_s: float) -> list[can.Message]:
-        """Run the timers and return the frames to send now."""
+    def poll(self, now_s: float, timers: bool = True) -> list[can.Message]:
+        """Run the timers and return the frames to send now.
+
+        ``timers=False`` skips the node's own timers (``_tick``), for a caller that knows
+        none of them is due (the lockstep runner's drive bank); the heartbeat still runs.
+        """
         if self._drops and self._dropped(now_s):
             self._out.clear()
             return []
         state = self.nmt.heartbeat(now_s)
         if state is not None:
             self._out.append(self.codec.encode(self._heartbeat_name, {"HB_State": int(state)}))
-        self._tick(now_s)
+        if timers:
+            self._tick(now_s)
         out, self._out = self._out, []
         return out
+
+    def queue(self, msg: can.Message) -> None:
+        """Queue ``msg`` for the next ``poll`` to return."""
+        self._out.append(msg)
 
     # -- for subclasses ---------------------------------------------------
     def _tick(self, now_s: float) -> None:

@@ -146,22 +146,22 @@ _NEXT_STATE: dict[Cia402State, tuple[Cia402State, ...]] = {
 
 
 class Cia402Machine:
-    """The state and the last control bits (for the fault-reset edge)."""
+    """The state and the level of the last fault-reset bit (``fault_reset_level``, for its edge)."""
 
     def __init__(self) -> None:
         self.state = SWITCH_ON_DISABLED
-        self._fault_reset_level = False
+        self.fault_reset_level = False
 
     def reset(self) -> None:
         """Back to SWITCH_ON_DISABLED (NMT reset node)."""
         self.state = SWITCH_ON_DISABLED
-        self._fault_reset_level = False
+        self.fault_reset_level = False
 
     def apply(self, ctrl: int) -> Cia402State:
         """Evaluate control bits ``ctrl``: at most one transition; returns the new state."""
         level = (ctrl & _FAULT_RESET) != 0
-        rising = level and not self._fault_reset_level
-        self._fault_reset_level = level
+        rising = level and not self.fault_reset_level
+        self.fault_reset_level = level
         state = self.state
         if state is FAULT:
             if rising:

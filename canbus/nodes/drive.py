@@ -341,6 +341,51 @@ class DriveNode(CanNode):
         # Not following: the next enable starts from where the axis is.
         self._target_prev_rad = servo.position_rad
 
+    # -- the lockstep runner's drive bank (canbus.nodes.bank) ----------------
+    def bank_state(self) -> tuple | None:
+        """The state the C drive bank takes over, or ``None`` when this drive is not in the
+        steady state the bank covers: NMT operational, OPERATION_ENABLED, no fault injected, no
+        active error, no setpoint waiting for its SYNC, a setpoint counter to continue from.
+
+        ``((position, velocity, acceleration, target, previous target, following-error count,
+        last SP_Counter, fault-reset level), earliest SYNC or setpoint deadline)``; the timers are
+        the bank's while it runs.
+        """
+        if (self.faults or not self.nmt.operational or self.machine.state is not OPERATION_ENABLED
+                or self._active_errors or self._pending is not None or self._sp_counter.last is None
+                or self._sp_counter.max_delta != 2):
+            return None
+        servo = self.servo
+        return ((servo.position_rad, servo.velocity_rad_s, servo.acceleration_rad_s2, self.target_rad,
+                 self._target_prev_rad, self._fe_count, self._sp_counter.last, self.machine.fault_reset_level),
+                min(self._sync_due_s, self._setpoint_due_s))
+
+    @property
+    def jump_max_rad(self) -> float:
+        """Largest target step per cycle before a VELOCITY_LIMIT fault."""
+        return self._jump_max_rad
+
+    @property
+    def heartbeat_due_s(self) -> float:
+        """When the controller heartbeat watchdog fires (``inf`` until the first heartbeat)."""
+        return self._heartbeat_due_s
+
+    def take_bank_state(self, state: tuple, sync_s: float | None, feedback: can.Message | None) -> None:
+        """Continue from the bank's ``state`` (``DriveBank.state``): ``sync_s`` is the time of the
+        last SYNC the bank answered (``None``: none) with ``feedback``."""
+        (position, velocity, acceleration, self.target_rad, self._target_prev_rad, self._fe_count,
+         self._sp_counter.last, lost, self.machine.fault_reset_level, self._pending) = state
+        servo = self.servo
+        servo.position_rad, servo.velocity_rad_s, servo.acceleration_rad_s2 = position, velocity, acceleration
+        self._sp_counter.lost += lost
+        if sync_s is not None:
+            cfg = self.config
+            self._warning = False
+            self._last_feedback = feedback
+            self._model_s = sync_s
+            self._sync_due_s = due_s(sync_s + cfg.sync_timeout_s)
+            self._setpoint_due_s = due_s(sync_s + cfg.setpoint_timeout_s)
+
     # -- timers --------------------------------------------------------------
     def _tick(self, now_s: float) -> None:
         if self._freeze and self._frozen(now_s):

@@ -30,6 +30,7 @@ import can
 
 from canbus.bus import STANDARD_ID_MASK, receive_filters
 from canbus.codec import CellCodec
+from canbus.nodes.bank import DriveBank
 from canbus.nodes.base import CanNode, ReceivedFrame
 from canbus.nodes.drive import DriveConfig, DriveNode
 from canbus.nodes.faults import DRIVE_NAMES, NODE_NAMES, WPS_NAME, FaultSpec, faults_for
@@ -84,7 +85,8 @@ def dbc_node_name(node: CanNode) -> str:
 class LockstepRunner:
     """Steps ``nodes`` on one bus object with the caller's time (see the module docstring)."""
 
-    def __init__(self, bus: can.BusABC, nodes: Sequence[CanNode], filtered: bool = True) -> None:
+    def __init__(self, bus: can.BusABC, nodes: Sequence[CanNode], filtered: bool = True,
+                 bank: bool = True) -> None:
         self.bus = bus
         self.nodes = tuple(nodes)
         self.filtered = filtered
@@ -95,6 +97,14 @@ class LockstepRunner:
             for f in receive_filters(dbc_node_name(node), node.codec.db):
                 routes.setdefault(f["can_id"] & f["can_mask"], []).append(node)
         self._routes = {frame_id: tuple(targets) for frame_id, targets in routes.items()}
+        #: The steady-state drives' C fast path (``canbus.nodes.bank``; ``None``: the Python drives
+        #: do all the work). Only with filters: unfiltered runs test a node's own checks.
+        self.bank = DriveBank.for_nodes(self.nodes) if filtered and bank else None
+        banked = frozenset(self.bank.drives) if self.bank is not None else frozenset()
+        # Per id the receivers left when the bank has taken a frame, for the ids the bank's drives take.
+        self._unbanked_routes = {frame_id: tuple(n for n in targets if n not in banked)
+                                 for frame_id, targets in self._routes.items() if banked.intersection(targets)}
+        self._banked = tuple(node in banked for node in self.nodes)
 
     def _receivers(self, msg: can.Message) -> Sequence[CanNode]:
         if not self.filtered:
@@ -106,15 +116,27 @@ class LockstepRunner:
     def step(self, now_s: float) -> list[can.Message]:
         """Deliver every waiting frame, poll every node, send and return their frames."""
         bus = self.bus
+        bank = self.bank
+        if bank is not None and not bank.engaged:
+            bank.engage()
         while (msg := bus.recv(timeout=0)) is not None:
             frame = None
-            for node in self._receivers(msg):
+            receivers = self._receivers(msg)
+            if (bank is not None and bank.engaged and not msg.is_extended_id
+                    and (unbanked := self._unbanked_routes.get(msg.arbitration_id & STANDARD_ID_MASK)) is not None):
+                frame = ReceivedFrame(msg, bank.codec)
+                if bank.take(frame, now_s):
+                    receivers = unbanked
+            for node in receivers:
                 if frame is None or frame.codec is not node.codec:     # one, when the nodes share a codec
                     frame = ReceivedFrame(msg, node.codec)
                 node.receive(frame, now_s)
+        if bank is not None and bank.engaged and bank.timers_due(now_s):
+            bank.release()
+        engaged = bank is not None and bank.engaged
         sent: list[can.Message] = []
-        for node in self.nodes:
-            out = node.poll(now_s)
+        for node, banked in zip(self.nodes, self._banked):
+            out = node.poll(now_s, timers=not (engaged and banked))
             for msg in out:
                 bus.send(msg)
             sent += out

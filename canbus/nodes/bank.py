@@ -1,0 +1,177 @@
+"""The lockstep runner's fast path for the drives in their steady state (C core ``_drive_bank``).
+
+In a weld, every tick the six drives each take one JointSetpoints and one
+SYNC, check the target, answer with DriveFeedback and step their servo
+model: nothing else happens. ``DriveBank`` does that work for all of them in
+one C call per frame (``_drive_bank.c``: the operations of ``DriveNode`` and
+``ServoModel.step`` in the same order, so the frames are the same bytes) and
+leaves the rest to the Python drives, which stay the reference:
+
+* it takes the drives over (``engage``) only when each of them is in the
+  steady state (``DriveNode.bank_state``) and shares one codec and config
+  (no jerk limit, counters checked with a delta of 2);
+* a frame the steady state does not cover (NMT, a rejected or out-of-order
+  JointSetpoints, a missed setpoint, control bits leaving OPERATION_ENABLED,
+  a limit, jump or following-error fault) hands the state back
+  (``release``, ``DriveNode.take_bank_state``) before the Python drives take
+  that frame, as do a watchdog or controller-heartbeat deadline reached at a
+  poll; the next step engages again once all drives are steady;
+* controller heartbeats still go to the Python drives (they only move the
+  heartbeat deadline), and the drives' own heartbeats are still sent by
+  ``CanNode.poll``, which skips only the timers the bank has shown not due.
+
+Without the compiled core (no C compiler at install) ``for_nodes`` returns
+``None`` and the Python drives do everything, with the same frames.
+"""
+from __future__ import annotations
+
+import collections
+from collections.abc import Sequence
+
+import can
+
+from canbus import ids
+from canbus.codec import CellFrame
+from canbus.ids import Ctrl, Status
+from canbus.nodes.base import CanNode, ReceivedFrame
+from canbus.nodes.cia402 import OPERATION_ENABLED, STATE_BITS, Cia402Machine
+from canbus.nodes.drive import DriveNode
+from canbus.nodes.nmt import due_s
+
+try:
+    from canbus.nodes import _drive_bank
+except ImportError:     # not compiled: the Python drives do the work
+    _drive_bank = None
+
+_CTRL_VALUES = 32       # SP_Ctrl<n> is 5 bits
+# The DriveFeedback<n> payload the core writes: (signal, start bit, length, signed), little-endian.
+_FEEDBACK_LAYOUT = (("ActualPos", 0, 32, True), ("Statusword", 32, 16, False), ("Counter", 48, 8, False),
+                    ("FollowingError", 56, 8, True))
+
+
+class DriveBank:
+    """The steady-state work of ``drives`` (see the module docstring)."""
+
+    def __init__(self, drives: Sequence[DriveNode]) -> None:
+        first = drives[0]
+        cfg, codec = first.config, first.codec
+        servo = cfg.servo
+        packer = codec.df_packer(1)
+        (pos_lo, pos_hi), _, _, (fe_lo, fe_hi) = packer.ranges
+        pos_conv, fe_conv = (codec.message("DriveFeedback1").get_signal_by_name(f"DF1_{name}").conversion
+                             for name in ("ActualPos", "FollowingError"))
+        sat_lo, sat_hi = codec.following_error_limits_rad
+        keep = bytes(_keeps_enabled(ctrl) for ctrl in range(_CTRL_VALUES))
+        self.core = _drive_bank.DriveBank(
+            tuple(d.joint - 1 for d in drives),
+            (cfg.cycle_s, servo.velocity_max_rad_s, servo.acceleration_max_rad_s2, servo.position_gain_1_s,
+             servo.velocity_feedforward, cfg.position_min_rad, cfg.position_max_rad, cfg.following_error_window_rad,
+             cfg.target_window_rad, first.jump_max_rad, cfg.following_error_cycles,
+             int(STATE_BITS[OPERATION_ENABLED] | Status.REMOTE | Status.DRIVE_FOLLOWS_COMMAND),
+             int(Status.FOLLOWING_ERROR), int(Status.TARGET_REACHED), int(Ctrl.FAULT_RESET)),
+            keep,
+            (pos_conv.scale, pos_conv.offset, pos_lo, pos_hi, fe_conv.scale, fe_conv.offset, fe_lo, fe_hi,
+             sat_lo, sat_hi))
+        self.drives = tuple(drives)
+        self.codec = codec
+        self.engaged = False
+        self._sync_timeout_s = cfg.sync_timeout_s
+        self._setpoint_timeout_s = cfg.setpoint_timeout_s
+        self._df_ids = tuple(codec.frame_id(f"DriveFeedback{d.joint}") for d in drives)
+        self._sp_id, self._sync_id = ids.JOINT_SETPOINTS_ID, ids.SYNC_ID
+        self._heartbeat_id = ids.heartbeat_id(ids.CONTROLLER_NODE_ID)
+        self._due_s = 0.0                       # the earliest SYNC or setpoint deadline
+        self._sync_s: float | None = None       # the last SYNC answered while engaged
+        self._feedback: list[can.Message | None] = [None] * len(drives)
+        # Rejections met while engaged are not counted here: the frame is released to the
+        # Python drives, which count it themselves.
+        self._uncounted: collections.Counter = collections.Counter()
+
+    @classmethod
+    def for_nodes(cls, nodes: Sequence[CanNode]) -> DriveBank | None:
+        """A bank of the drives among ``nodes`` it can serve, or ``None`` (no core, or none)."""
+        if _drive_bank is None:
+            return None
+        drives = [n for n in nodes if isinstance(n, DriveNode) and not n.faults]
+        if not drives:
+            return None
+        first = drives[0]
+        if (first.config.servo.jerk_max_rad_s3 is not None
+                or any(d.config != first.config or d.codec is not first.codec for d in drives)
+                or not _feedback_layout_is_the_cores(first.codec)):
+            return None
+        return cls(drives)
+
+    # -- engage and release -------------------------------------------------
+    def engage(self) -> None:
+        """Take the drives over if every one is in the steady state (else nothing changes)."""
+        states = [d.bank_state() for d in self.drives]
+        if None in states:
+            return
+        for j, (state, _) in enumerate(states):
+            self.core.load(j, state)
+        self._due_s = min(timers_due_s for _, timers_due_s in states)
+        self._sync_s = None
+        self.engaged = True
+
+    def release(self) -> None:
+        """Hand the state back to the Python drives."""
+        for j, drive in enumerate(self.drives):
+            drive.take_bank_state(self.core.state(j), self._sync_s, self._feedback[j])
+        self.engaged = False
+
+    # -- while engaged --------------------------------------------------------
+    def take(self, frame: ReceivedFrame, now_s: float) -> bool:
+        """Whether the bank did the drives' work for ``frame`` (True: the banked drives must not
+        get it); False after a release, or for a controller heartbeat (theirs to take)."""
+        frame_id = frame.frame_id
+        if frame_id == self._heartbeat_id:
+            return False
+        if frame_id == self._sp_id and frame.rejection is None:
+            setpoints = frame.setpoints(self._uncounted)
+            if setpoints is not None and self.core.setpoints(setpoints.counter, setpoints.positions_rad,
+                                                             setpoints.ctrl):
+                return True
+        elif frame_id == self._sync_id and frame.rejection is None:
+            signals = frame.signals(self._uncounted)
+            if signals is not None and self._sync(signals["SYNC_Counter"], now_s):
+                return True
+        self.release()
+        return False
+
+    def _sync(self, counter: int, now_s: float) -> bool:
+        payloads = self.core.sync(counter)
+        if payloads is None:
+            return False
+        for j, (drive, frame_id, data) in enumerate(zip(self.drives, self._df_ids, payloads)):
+            self._feedback[j] = feedback = CellFrame.fd(frame_id, data, 0.0)
+            drive.queue(feedback)
+        self._sync_s = now_s
+        self._due_s = min(due_s(now_s + self._sync_timeout_s), due_s(now_s + self._setpoint_timeout_s))
+        return True
+
+    def timers_due(self, now_s: float) -> bool:
+        """Whether a drive's own timer (SYNC, setpoint, controller heartbeat) is due at ``now_s``."""
+        return now_s >= self._due_s or any(now_s >= d.heartbeat_due_s for d in self.drives)
+
+
+def _feedback_layout_is_the_cores(codec) -> bool:
+    """Whether every DriveFeedback<n> of the DBC is the 8-byte layout ``_drive_bank.c`` writes, with
+    the scaling and range of DriveFeedback1 (the core's)."""
+    def fields(joint: int) -> tuple:
+        message = codec.message(f"DriveFeedback{joint}")
+        signals = [message.get_signal_by_name(f"DF{joint}_{name}") for name, *_ in _FEEDBACK_LAYOUT]
+        if message.length != 8 or len(message.signals) != len(_FEEDBACK_LAYOUT) or any(
+                (s.start, s.length, s.is_signed, s.byte_order) != (start, length, signed, "little_endian")
+                for s, (_, start, length, signed) in zip(signals, _FEEDBACK_LAYOUT)):
+            return ()
+        return tuple((s.conversion.scale, s.conversion.offset, s.minimum, s.maximum) for s in signals)
+    reference = fields(1)
+    return bool(reference) and all(fields(joint) == reference for joint in range(2, ids.JOINT_COUNT + 1))
+
+
+def _keeps_enabled(ctrl: int) -> bool:
+    """Whether control bits ``ctrl`` keep a drive in OPERATION_ENABLED (asked of the real machine)."""
+    machine = Cia402Machine()
+    machine.state = OPERATION_ENABLED
+    return machine.apply(ctrl) is OPERATION_ENABLED
