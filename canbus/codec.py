@@ -262,6 +262,9 @@ class CellCodec:
         sync = self.message("SYNC")
         self._sync_id = sync.frame_id
         self._sync_pack = LinearPacker(sync, ["SYNC_Counter"]).pack
+        self._sync_unpack = TupleUnpacker(sync, ["SYNC_Counter"]).unpack
+        self._sync_length = sync.length
+        self._sync_id_set = frozenset((sync.frame_id,))
         self._df_packers: dict[int, LinearPacker] = {}   # by joint
         self._df_unpack: dict[int, tuple[int, int, Callable]] = {}   # frame id -> (joint, length, unpack)
         self._df_ids: dict[int, int] = {}                # joint -> frame id
@@ -462,6 +465,13 @@ class CellCodec:
     def encode_sync(self, counter: int, timestamp: float = 0.0) -> can.Message:
         """SYNC with ``SYNC_Counter`` = ``counter``: the bytes of ``encode("SYNC", ...)``."""
         return self._frame(self._sync_id, self._sync_pack((counter,)), timestamp)
+
+    def decode_sync(self, msg: can.Message) -> int:
+        """The SYNC_Counter of the SYNC in ``msg``; raises ``FrameRejected`` (id, length, range)."""
+        values = self._fast_values(msg, self._sync_id, self._sync_length, None, self._sync_unpack)
+        if values is None:   # rejected, or not a SYNC: the general path names the reason
+            return self._checked_outcome(msg, self._sync_id_set, "SYNC").signals["SYNC_Counter"]
+        return values[0]
 
     def _fast_values(self, msg: can.Message, frame_id: int, length: int, crc: slice | None,
                      unpack: Callable[[bytes], tuple | None]) -> tuple | None:

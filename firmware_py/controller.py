@@ -167,6 +167,8 @@ class Controller:
                 self.lateness.add(self.clock.wait_next())
         finally:
             self.wall_s = time.perf_counter() - start
+            if self.nodes is not None:
+                self.nodes.hand_back()      # the drive objects up to date for whoever inspects them
 
     def tick(self) -> None:
         """One cycle of the loop (see the module docstring).

@@ -160,6 +160,24 @@ def test_decode_wps_status_rejects_other_frames_with_the_general_reasons():
         assert info.value.rejection.reason is reason
 
 
+def test_decode_sync_equals_cantools_and_rejects_with_the_general_reasons():
+    message = CODEC.message("SYNC")
+    for counter in range(256):
+        msg = CODEC.encode("SYNC", {"SYNC_Counter": counter})
+        assert CODEC.decode_sync(msg) == message.decode(bytes(msg.data))["SYNC_Counter"] == counter
+    good = CODEC.encode_sync(7)
+    long = can.Message(arbitration_id=good.arbitration_id, data=bytes(good.data) + b"\0", is_extended_id=False,
+                       is_fd=True)
+    extended = can.Message(arbitration_id=good.arbitration_id, data=good.data, is_extended_id=True, is_fd=True)
+    remote = can.Message(arbitration_id=good.arbitration_id, is_remote_frame=True, dlc=1, is_extended_id=False)
+    other = CODEC.encode_drive_feedback(1, 0.0, 0, 7, 0.0)
+    for msg, reason in ((long, Reject.LENGTH), (extended, Reject.UNKNOWN_ID), (other, Reject.UNKNOWN_ID),
+                        (remote, CODEC.check(remote).reason)):
+        with pytest.raises(FrameRejected) as info:
+            CODEC.decode_sync(msg)
+        assert info.value.rejection.reason is reason
+
+
 @settings(max_examples=500, deadline=None)
 @given(st.integers(0, 5), st.integers(0, 255), st.integers(0, 6000), st.integers(0, 6000), st.integers(0, 3000),
        st.integers(0, 6000), st.integers(0, 6000), st.integers(0, 3000))

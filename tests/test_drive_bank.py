@@ -84,8 +84,7 @@ class Twin:
 
     def assert_same_drives(self) -> None:
         banked, reference = self.sides[0][2], self.sides[1][2]
-        if self.bank.engaged:
-            self.bank.release()
+        self.sides[0][1].hand_back()
         for a, b in zip(banked, reference):
             assert a.rejected == b.rejected and a.ignored == b.ignored, a.name
             if a.name.startswith("drive"):

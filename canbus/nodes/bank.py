@@ -25,15 +25,14 @@ Without the compiled core (no C compiler at install) ``for_nodes`` returns
 """
 from __future__ import annotations
 
-import collections
 from collections.abc import Sequence
 
 import can
 
 from canbus import ids
-from canbus.codec import CellFrame
+from canbus.codec import CellFrame, FrameRejected
 from canbus.ids import Ctrl, Status
-from canbus.nodes.base import CanNode, ReceivedFrame
+from canbus.nodes.base import CanNode
 from canbus.nodes.cia402 import OPERATION_ENABLED, STATE_BITS, Cia402Machine
 from canbus.nodes.drive import DriveNode
 from canbus.nodes.nmt import due_s
@@ -83,9 +82,6 @@ class DriveBank:
         self._due_s = 0.0                       # the earliest SYNC or setpoint deadline
         self._sync_s: float | None = None       # the last SYNC answered while engaged
         self._feedback: list[can.Message | None] = [None] * len(drives)
-        # Rejections met while engaged are not counted here: the frame is released to the
-        # Python drives, which count it themselves.
-        self._uncounted: collections.Counter = collections.Counter()
 
     @classmethod
     def for_nodes(cls, nodes: Sequence[CanNode]) -> DriveBank | None:
@@ -121,21 +117,21 @@ class DriveBank:
         self.engaged = False
 
     # -- while engaged --------------------------------------------------------
-    def take(self, frame: ReceivedFrame, now_s: float) -> bool:
-        """Whether the bank did the drives' work for ``frame`` (True: the banked drives must not
-        get it); False after a release, or for a controller heartbeat (theirs to take)."""
-        frame_id = frame.frame_id
+    def take(self, msg: can.Message, now_s: float) -> bool:
+        """Whether the bank did the drives' work for ``msg`` (True: the banked drives must not get
+        it); False after a release, or for a controller heartbeat (theirs to take)."""
+        frame_id = msg.arbitration_id
         if frame_id == self._heartbeat_id:
             return False
-        if frame_id == self._sp_id and frame.rejection is None:
-            setpoints = frame.setpoints(self._uncounted)
-            if setpoints is not None and self.core.setpoints(setpoints.counter, setpoints.positions_rad,
-                                                             setpoints.ctrl):
+        try:
+            if frame_id == self._sp_id:
+                setpoints = self.codec.decode_joint_setpoints(msg)
+                if self.core.setpoints(setpoints.counter, setpoints.positions_rad, setpoints.ctrl):
+                    return True
+            elif frame_id == self._sync_id and self._sync(self.codec.decode_sync(msg), now_s):
                 return True
-        elif frame_id == self._sync_id and frame.rejection is None:
-            signals = frame.signals(self._uncounted)
-            if signals is not None and self._sync(signals["SYNC_Counter"], now_s):
-                return True
+        except FrameRejected:       # the Python drives count it
+            pass
         self.release()
         return False
 

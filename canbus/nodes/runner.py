@@ -9,7 +9,9 @@
   codec's verdicts on a frame are worked out once for all its receivers
   (``base.ReceivedFrame``). Then every node is polled and its frames are
   sent on ``bus``. No wall clock, no threads: the same inputs give the same
-  frames.
+  frames. Drives in their steady state are served by the C drive bank
+  (``canbus.nodes.bank``, same frames); while it is engaged their Python
+  objects lag behind, until ``hand_back()``.
 * ``run_on_buses(nodes, open_bus, stop)``: one thread and one bus object per
   node (on socketcan: one socket with kernel filters for the node's ids). A
   thread waits for a frame at most ``poll_period_s``, hands it to its node
@@ -106,6 +108,12 @@ class LockstepRunner:
                                  for frame_id, targets in self._routes.items() if banked.intersection(targets)}
         self._banked = tuple(node in banked for node in self.nodes)
 
+    def hand_back(self) -> None:
+        """Bring the banked drives' Python state up to date (the drive bank, if engaged, gives it back;
+        the next ``step`` takes the drives over again): call before inspecting the drive objects."""
+        if self.bank is not None and self.bank.engaged:
+            self.bank.release()
+
     def _receivers(self, msg: can.Message) -> Sequence[CanNode]:
         if not self.filtered:
             return self.nodes
@@ -123,10 +131,9 @@ class LockstepRunner:
             frame = None
             receivers = self._receivers(msg)
             if (bank is not None and bank.engaged and not msg.is_extended_id
-                    and (unbanked := self._unbanked_routes.get(msg.arbitration_id & STANDARD_ID_MASK)) is not None):
-                frame = ReceivedFrame(msg, bank.codec)
-                if bank.take(frame, now_s):
-                    receivers = unbanked
+                    and (unbanked := self._unbanked_routes.get(msg.arbitration_id & STANDARD_ID_MASK)) is not None
+                    and bank.take(msg, now_s)):
+                receivers = unbanked
             for node in receivers:
                 if frame is None or frame.codec is not node.codec:     # one, when the nodes share a codec
                     frame = ReceivedFrame(msg, node.codec)
