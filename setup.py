@@ -1,8 +1,12 @@
-"""Build of the C fast path of the per-tick IK; the package metadata is in pyproject.toml.
+"""Build of the two C fast paths; the package metadata is in pyproject.toml.
 
-Optional: where it cannot be compiled (no C compiler, not CPython) pip prints a warning and
-the pure-Python reference (firmware_py/kinematics/nearest.py) is used, which gives the same
-bits, slower. The test suite imports it directly, so CI fails if it is not built.
+* firmware_py/kinematics/_nearest_core.c: the per-tick IK search (reference: nearest.py);
+* canbus/nodes/_drive_bank.c: the emulated drives' steady state in lockstep (reference:
+  canbus/nodes/drive.py and servo.py, through canbus/nodes/bank.py).
+
+Optional: where they cannot be compiled (no C compiler, not CPython) pip prints a warning and
+the pure-Python references are used, which give the same bits, slower. The test suite imports
+both directly, so CI fails if they are not built.
 """
 import sys
 
@@ -20,7 +24,7 @@ if sys.implementation.name == "cpython":
     ext_modules.append(Extension("canbus.nodes._drive_bank", sources=["canbus/nodes/_drive_bank.c"],
                                  extra_compile_args=BIT_EXACT_FLAGS, libraries=["m"], optional=True))
 else:
-    print(f"weldemu: C IK core not built for {sys.implementation.name} (it uses CPython's C API); "
-          "the Python path is used", file=sys.stderr)
+    print(f"weldemu: C cores not built for {sys.implementation.name} (they use CPython's C API); "
+          "the Python paths are used", file=sys.stderr)
 
 setup(ext_modules=ext_modules)

@@ -16,6 +16,10 @@ in-process in a ``LockstepRunner``, lockstep clock) and prints, from one run:
 * this machine's own timing tail: p50/p99/p99.9 of a fixed pure-Python
   workload as long as the run's median tick, timed after the run, to
   compare with the compute p99 (what the VM alone does to a job that size);
+* with ``--nodes-ceiling``: the lockstep speed of the same run again with the
+  nodes replaced by their recorded frames (each step drains the bus and sends
+  what the nodes sent at that step): the ceiling of any node emulation on
+  this bus, the controller unchanged;
 * the per-stage split (median µs per tick): nodes step (``LockstepRunner.step``),
   controller read/decode (``_read_frames``), sequencer+IK (``CellSequencer.step``),
   encode+send (``_send``). The stages are timed by wrapping those methods on
@@ -61,6 +65,60 @@ def _timed(samples: list[int], fn: Callable) -> Callable:
         return result
 
     return wrapper
+
+
+def _build(program, plan, log_path: str | None) -> tuple[Cell, LockstepClock, Controller]:
+    """The cell exactly as `weldemu run` builds it; a fixed channel name keeps logs comparable."""
+    cell = Cell(argparse.Namespace(interface="virtual", channel="bench-run", fd=True, bitrate=None,
+                                   data_bitrate=None), log_path=log_path)
+    clock = LockstepClock(program.motion.tick_s, gc_freeze=True)
+    return cell, clock, cell.controller(plan, clock, lockstep=True)
+
+
+def _run(cell: Cell, clock: LockstepClock, ctrl: Controller, limit_ticks: int | None,
+         profiler: cProfile.Profile | None) -> None:
+    """``ctrl.run`` under ``clock``, stopped after ``limit_ticks`` (None: to the end); closes the cell."""
+    def stop_after(c: Controller) -> None:
+        if limit_ticks is not None and c.counters.ticks >= limit_ticks:
+            raise _StopAfter
+
+    try:
+        with clock:
+            if profiler is not None:
+                profiler.enable()
+            try:
+                ctrl.run(stop_after)
+            except _StopAfter:
+                pass
+            finally:
+                if profiler is not None:
+                    profiler.disable()
+    finally:
+        cell.close()
+
+
+def _recording(steps: list[list], step: Callable) -> Callable:
+    """``LockstepRunner.step`` that also keeps, per step, the frames the nodes sent."""
+    def recording_step(now_s: float) -> list:
+        sent = step(now_s)
+        steps.append(sent)
+        return sent
+    return recording_step
+
+
+def _replaying(steps: list[list], bus) -> Callable:
+    """A ``LockstepRunner.step`` without nodes: drain ``bus``, send the next recorded step's frames
+    (the virtual bus copies them, so they can be sent again)."""
+    replay = iter(steps)
+
+    def replaying_step(now_s: float) -> list:
+        while bus.recv(timeout=0) is not None:
+            pass
+        sent = next(replay)
+        for msg in sent:
+            bus.send(msg)
+        return sent
+    return replaying_step
 
 
 def _median_us(samples: list[int]) -> float:
@@ -175,6 +233,8 @@ def main() -> int:
     parser.add_argument("--seconds", type=float, default=None, help="stop after this much emulated time")
     parser.add_argument("--log", default=None, help="record every frame (candump -L .log)")
     parser.add_argument("--profile", default=None, help="write a cProfile of the loop to this file")
+    parser.add_argument("--nodes-ceiling", action="store_true",
+                        help="run again with the nodes replaced by their recorded frames")
     args = parser.parse_args()
 
     started = time.perf_counter()
@@ -182,12 +242,11 @@ def main() -> int:
     plan = preflight(program)
     preflight_s = time.perf_counter() - started
 
-    # The cell exactly as `weldemu run` builds it; a fixed channel name keeps logs comparable.
-    cell = Cell(argparse.Namespace(interface="virtual", channel="bench-run", fd=True, bitrate=None,
-                                   data_bitrate=None), log_path=args.log)
-    clock = LockstepClock(program.motion.tick_s, gc_freeze=True)
-    ctrl = cell.controller(plan, clock, lockstep=True)
+    cell, clock, ctrl = _build(program, plan, args.log)
     runner = ctrl.nodes
+    recorded: list[list] = []
+    if args.nodes_ceiling:
+        runner.step = _recording(recorded, runner.step)
 
     stages: dict[str, list[int]] = {name: [] for name in
                                     ("nodes step", "controller read/decode", "sequencer+IK", "encode+send")}
@@ -198,24 +257,8 @@ def main() -> int:
 
     limit_ticks = None if args.seconds is None else round(args.seconds / ctrl.tick_s)
 
-    def stop_after(c: Controller) -> None:
-        if limit_ticks is not None and c.counters.ticks >= limit_ticks:
-            raise _StopAfter
-
     profiler = cProfile.Profile() if args.profile else None
-    try:
-        with clock:
-            if profiler is not None:
-                profiler.enable()
-            try:
-                ctrl.run(stop_after)
-            except _StopAfter:
-                pass
-            finally:
-                if profiler is not None:
-                    profiler.disable()
-    finally:
-        cell.close()
+    _run(cell, clock, ctrl, limit_ticks, profiler)
     if profiler is not None:
         profiler.dump_stats(args.profile)
 
@@ -234,6 +277,14 @@ def main() -> int:
           f"(nodes, bus, loop); 10x real time allows 100 us for everything")
     print(f"missed feedback    {report['missed_feedback']}  rejected {report['rejected_frames']}")
     print("per-stage median (us/tick): " + "  ".join(f"{name} {_median_us(s):.1f}" for name, s in stages.items()))
+    if args.nodes_ceiling:
+        replay_cell, replay_clock, replay = _build(program, plan, None)
+        replay.nodes.step = _replaying(recorded, replay.nodes.bus)
+        _run(replay_cell, replay_clock, replay, report["ticks"], None)
+        replay_compute = replay.report()["tick_compute_us"]
+        print(f"nodes ceiling      {report['ticks'] * replay.tick_s / replay.wall_s:.2f}x real time with the nodes "
+              f"replaced by their recorded frames (bus traffic only), the controller unchanged (its compute "
+              f"p50 {replay_compute['p50']:.1f} us, p99 {replay_compute['p99']:.1f} us)")
     floor_median, floor_mean = _bus_floor()
     print(f"bus floor          {floor_median:.1f} us median, {floor_mean:.1f} us mean per tick: python-can's virtual "
           "bus carrying one tick's frames, no computation")

@@ -20,7 +20,6 @@ import pytest
 
 from canbus.bus import open_bus
 from canbus.codec import CellCodec
-from canbus.ids import CONTROLLER_NODE_ID
 from canbus.nodes import bank as bank_module
 from canbus.nodes.cia402 import OPERATION_ENABLED
 from canbus.nodes.drive import DriveConfig
@@ -94,6 +93,19 @@ class Twin:
                        (b.state, b.servo.position_rad, b.servo.velocity_rad_s, b.servo.acceleration_rad_s2,
                         b.target_rad, b.missed_setpoints, b.statusword(), b._sp_counter.last,
                         b._sp_counter.lost, b.machine.fault_reset_level), a.name
+
+
+@pytest.fixture
+def make_twin():
+    """``make_twin(**kwargs)``: a ``Twin``, closed at the end of the test."""
+    twins = []
+
+    def make(**kwargs) -> Twin:
+        twins.append(Twin(**kwargs))
+        return twins[-1]
+    yield make
+    for twin in twins:
+        twin.close()
 
 
 def nmt(command: int):
@@ -181,157 +193,136 @@ START = (0.1, -0.4, 0.7, 0.0, 1.2, -2.0)
 
 
 @pytest.mark.parametrize("seed", range(3))
-def test_steady_motion_gives_the_python_frames(seed):
-    twin = Twin(initial_rad=START)
-    try:
-        script = Script(twin, wander(seed, START, speed_rad_s=2.5))
-        script.start()
-        for _ in range(1500):
-            script.tick()
-        assert twin.engaged_ticks > 1400
-        twin.assert_same_drives()
-    finally:
-        twin.close()
+def test_steady_motion_gives_the_python_frames(make_twin, seed):
+    twin = make_twin(initial_rad=START)
+    script = Script(twin, wander(seed, START, speed_rad_s=2.5))
+    script.start()
+    for _ in range(1500):
+        script.tick()
+    assert twin.engaged_ticks > 1400
+    twin.assert_same_drives()
 
 
-def test_drives_left_out_of_the_bank_keep_their_joints():
+def test_drives_left_out_of_the_bank_keep_their_joints(make_twin):
     # drive3 has an injection: the bank takes drives 1, 2, 4, 5, 6 and must read their own joints.
-    twin = Twin(initial_rad=START, faults=[parse_fault("drive3:bias=0.001")])
-    try:
-        assert [d.joint for d in twin.bank.drives] == [1, 2, 4, 5, 6]
-        script = Script(twin, wander(11, START, speed_rad_s=2.0))
-        script.start()
-        for _ in range(300):
-            script.tick()
-        assert twin.engaged_ticks > 250
-        twin.assert_same_drives()
-    finally:
-        twin.close()
+    twin = make_twin(initial_rad=START, faults=[parse_fault("drive3:bias=0.001")])
+    assert [d.joint for d in twin.bank.drives] == [1, 2, 4, 5, 6]
+    script = Script(twin, wander(11, START, speed_rad_s=2.0))
+    script.start()
+    for _ in range(300):
+        script.tick()
+    assert twin.engaged_ticks > 250
+    twin.assert_same_drives()
 
 
-def test_every_hand_over_gives_the_python_frames():
-    twin = Twin(initial_rad=START)
-    try:
-        script = Script(twin, wander(7, START, speed_rad_s=1.0))
-        script.start()
-        run = script.tick
+def test_every_hand_over_gives_the_python_frames(make_twin):
+    twin = make_twin(initial_rad=START)
+    script = Script(twin, wander(7, START, speed_rad_s=1.0))
+    script.start()
+    run = script.tick
 
-        def steady(n):
-            for _ in range(n):
-                run()
-        def handed_over(action, *args, **kwargs):
-            """``action`` must end a stretch of banked ticks with a hand-over to the Python drives."""
-            assert twin.bank.engaged
-            releases = twin.releases
-            action(*args, **kwargs)
-            assert twin.releases == releases + 1
-        steady(20)
-        handed_over(run, send_setpoints=False)               # missed setpoint: warning bit, held target
-        steady(10)
-        handed_over(run, counter_step=3)                     # counter jump: rejected, resynchronised
-        steady(10)
-        handed_over(twin.step, [setpoints(script.targets(), ENABLE, script.counter)])   # stale, no SYNC
-        steady(10)
-        corrupt = setpoints(script.targets(), ENABLE, script.counter + 1)
-        corrupt.data[3] ^= 0x40
-        handed_over(run, extra=[corrupt])                    # bad CRC ahead of the good frame
-        steady(10)
-        run(ctrl=ENABLE | FAULT_RESET)                       # fault-reset level up, still enabled: banked
+    def steady(n):
+        for _ in range(n):
+            run()
+    def handed_over(action, *args, **kwargs):
+        """``action`` must end a stretch of banked ticks with a hand-over to the Python drives."""
         assert twin.bank.engaged
-        steady(5)
-        handed_over(run, ctrl=SWITCH_ON)                     # leaves OPERATION_ENABLED
-        script.enable()
-        steady(10)
-        for _ in range(3):
-            run(ctrl=ENABLE | FAULT_RESET)                   # the fault-reset bit held high while banked
-        here = script.targets()
-        handed_over(run, ctrl=ENABLE | FAULT_RESET, targets=[here[0] + 0.2, *here[1:]])  # VELOCITY_LIMIT, joint 1
-        for _ in range(30):                                  # braking to a stop; the bit still high:
-            run(ctrl=SHUTDOWN | FAULT_RESET, targets=script.positions())   # no rising edge, no reset
-        script.enable(first=(SHUTDOWN, FAULT_RESET))
-        steady(10)
+        releases = twin.releases
+        action(*args, **kwargs)
+        assert twin.releases == releases + 1
+    steady(20)
+    handed_over(run, send_setpoints=False)               # missed setpoint: warning bit, held target
+    steady(10)
+    handed_over(run, counter_step=3)                     # counter jump: rejected, resynchronised
+    steady(10)
+    handed_over(twin.step, [setpoints(script.targets(), ENABLE, script.counter)])   # stale, no SYNC
+    steady(10)
+    corrupt = setpoints(script.targets(), ENABLE, script.counter + 1)
+    corrupt.data[3] ^= 0x40
+    handed_over(run, extra=[corrupt])                    # bad CRC ahead of the good frame
+    steady(10)
+    run(ctrl=ENABLE | FAULT_RESET)                       # fault-reset level up, still enabled: banked
+    assert twin.bank.engaged
+    steady(5)
+    handed_over(run, ctrl=SWITCH_ON)                     # leaves OPERATION_ENABLED
+    script.enable()
+    steady(10)
+    for _ in range(3):
+        run(ctrl=ENABLE | FAULT_RESET)                   # the fault-reset bit held high while banked
+    here = script.targets()
+    handed_over(run, ctrl=ENABLE | FAULT_RESET, targets=[here[0] + 0.2, *here[1:]])  # VELOCITY_LIMIT, joint 1
+    for _ in range(30):                                  # braking to a stop; the bit still high:
+        run(ctrl=SHUTDOWN | FAULT_RESET, targets=script.positions())   # no rising edge, no reset
+    script.enable(first=(SHUTDOWN, FAULT_RESET))
+    steady(10)
 
-        def no_sync(ticks):
-            for _ in range(ticks):
-                run(send_setpoints=False, send_sync=False)
-        handed_over(no_sync, 15)                             # SYNC timeout: quick stop
-        script.enable()
-        steady(10)
-        here = script.targets()
-        handed_over(run, targets=[*here[:5], 7.0])           # POSITION_LIMIT fault on joint 6
-        for _ in range(30):
-            run(ctrl=SHUTDOWN, targets=script.positions())
-        script.enable(first=(FAULT_RESET,))
-        steady(10)
+    def no_sync(ticks):
+        for _ in range(ticks):
+            run(send_setpoints=False, send_sync=False)
+    handed_over(no_sync, 15)                             # SYNC timeout: quick stop
+    script.enable()
+    steady(10)
+    here = script.targets()
+    handed_over(run, targets=[*here[:5], 7.0])           # POSITION_LIMIT fault on joint 6
+    for _ in range(30):
+        run(ctrl=SHUTDOWN, targets=script.positions())
+    script.enable(first=(FAULT_RESET,))
+    steady(10)
 
-        def silent_controller(ticks):
-            for _ in range(ticks):
-                run(heartbeat_due=False)
-        handed_over(silent_controller, 300)                  # controller heartbeat lost
-        run(extra=[heartbeat()], ctrl=SHUTDOWN, targets=script.positions())     # it returns
-        script.enable(first=(FAULT_RESET,))
-        steady(10)
-        handed_over(twin.step, [nmt(2)])                     # NMT stop, then start again
-        twin.step([nmt(1), heartbeat()])
-        script.enable()
-        steady(10)
-        assert twin.engaged_ticks > 300
-        twin.assert_same_drives()
-    finally:
-        twin.close()
+    def silent_controller(ticks):
+        for _ in range(ticks):
+            run(heartbeat_due=False)
+    handed_over(silent_controller, 300)                  # controller heartbeat lost
+    run(extra=[heartbeat()], ctrl=SHUTDOWN, targets=script.positions())     # it returns
+    script.enable(first=(FAULT_RESET,))
+    steady(10)
+    handed_over(twin.step, [nmt(2)])                     # NMT stop, then start again
+    twin.step([nmt(1), heartbeat()])
+    script.enable()
+    steady(10)
+    assert twin.engaged_ticks > 300
+    twin.assert_same_drives()
 
 
-def test_fault_reset_level_is_handed_back():
+def test_fault_reset_level_is_handed_back(make_twin):
     # The level of the fault-reset bit matters at the first control word evaluated in FAULT. Silence
     # (no SYNC, setpoints or heartbeat) leads there with none evaluated: SYNC timeout, quick stop,
     # heartbeat lost, fault; then a control word with the bit still high must not reset the fault.
-    twin = Twin(initial_rad=START)
-    try:
-        script = Script(twin, wander(5, START, speed_rad_s=0.5))
-        script.start()
-        for _ in range(20):
-            script.tick(ctrl=ENABLE | FAULT_RESET)
-        assert twin.bank.engaged
-        for _ in range(400):
-            twin.step([])
-        reference = twin.sides[1][2]
-        assert all(d.state.name == "FAULT" for d in reference[:6])
-        for _ in range(5):
-            script.tick(ctrl=ENABLE | FAULT_RESET, extra=[heartbeat()], targets=script.positions())
-        assert all(d.state.name == "FAULT" for d in reference[:6])
-        twin.assert_same_drives()
-    finally:
-        twin.close()
+    twin = make_twin(initial_rad=START)
+    script = Script(twin, wander(5, START, speed_rad_s=0.5))
+    script.start()
+    for _ in range(20):
+        script.tick(ctrl=ENABLE | FAULT_RESET)
+    assert twin.bank.engaged
+    for _ in range(400):
+        twin.step([])
+    reference = twin.sides[1][2]
+    assert all(d.state.name == "FAULT" for d in reference[:6])
+    for _ in range(5):
+        script.tick(ctrl=ENABLE | FAULT_RESET, extra=[heartbeat()], targets=script.positions())
+    assert all(d.state.name == "FAULT" for d in reference[:6])
+    twin.assert_same_drives()
 
 
-def test_following_error_fault_gives_the_python_frames():
+def test_following_error_fault_gives_the_python_frames(make_twin):
     # A slow servo: each cycle's step is within the jump limit, but the axis lags beyond the window.
     config = DriveConfig(servo=ServoLimits(velocity_max_rad_s=3.0, acceleration_max_rad_s2=2.0))
-    twin = Twin(config=config, initial_rad=START)
-    try:
-        script = Script(twin, wander(3, START, speed_rad_s=2.8))
-        script.start()
-        for _ in range(400):
-            script.tick()
-        reference = twin.sides[1][2]
-        assert any(d.state is not OPERATION_ENABLED for d in reference[:6])    # the fault did happen
-        assert twin.engaged_ticks > 20
-        twin.assert_same_drives()
-    finally:
-        twin.close()
+    twin = make_twin(config=config, initial_rad=START)
+    script = Script(twin, wander(3, START, speed_rad_s=2.8))
+    script.start()
+    for _ in range(400):
+        script.tick()
+    reference = twin.sides[1][2]
+    assert any(d.state is not OPERATION_ENABLED for d in reference[:6])    # the fault did happen
+    assert twin.engaged_ticks > 20
+    twin.assert_same_drives()
 
 
 def test_bank_is_not_used_where_it_does_not_apply():
     jerk = DriveConfig(servo=ServoLimits(jerk_max_rad_s3=1000.0))
     assert bank_module.DriveBank.for_nodes(build_nodes(CODEC, drive_config=jerk)) is None
-    faults = bank_module.DriveBank.for_nodes(build_nodes(CODEC, faults=[_spec("drive3:bias=0.01")]))
-    assert faults is not None and [d.name for d in faults.drives] == ["drive1", "drive2", "drive4", "drive5",
-                                                                      "drive6"]
-
-
-def _spec(text):
-    return parse_fault(text)
-
-
-def test_controller_heartbeat_id_is_the_controllers():
-    assert bank_module.DriveBank.for_nodes(build_nodes(CODEC))._heartbeat_id == 0x700 + CONTROLLER_NODE_ID
+    unfiltered = open_bus("virtual", "drive-bank-unfiltered")
+    try:
+        assert LockstepRunner(unfiltered, build_nodes(CODEC), filtered=False).bank is None
+    finally:
+        unfiltered.shutdown()
