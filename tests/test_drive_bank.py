@@ -192,27 +192,26 @@ def wander(seed: int, start, speed_rad_s: float):
 START = (0.1, -0.4, 0.7, 0.0, 1.2, -2.0)
 
 
+def assert_steady_wander(twin: Twin, seed: int, speed_rad_s: float, ticks: int) -> None:
+    """Wander for ``ticks`` ticks: banked nearly throughout, with the Python drives' state and frames."""
+    script = Script(twin, wander(seed, START, speed_rad_s=speed_rad_s))
+    script.start()
+    for _ in range(ticks):
+        script.tick()
+    assert twin.engaged_ticks > ticks - 50
+    twin.assert_same_drives()
+
+
 @pytest.mark.parametrize("seed", range(3))
 def test_steady_motion_gives_the_python_frames(make_twin, seed):
-    twin = make_twin(initial_rad=START)
-    script = Script(twin, wander(seed, START, speed_rad_s=2.5))
-    script.start()
-    for _ in range(1500):
-        script.tick()
-    assert twin.engaged_ticks > 1400
-    twin.assert_same_drives()
+    assert_steady_wander(make_twin(initial_rad=START), seed, speed_rad_s=2.5, ticks=1500)
 
 
 def test_drives_left_out_of_the_bank_keep_their_joints(make_twin):
     # drive3 has an injection: the bank takes drives 1, 2, 4, 5, 6 and must read their own joints.
     twin = make_twin(initial_rad=START, faults=[parse_fault("drive3:bias=0.001")])
     assert [d.joint for d in twin.bank.drives] == [1, 2, 4, 5, 6]
-    script = Script(twin, wander(11, START, speed_rad_s=2.0))
-    script.start()
-    for _ in range(300):
-        script.tick()
-    assert twin.engaged_ticks > 250
-    twin.assert_same_drives()
+    assert_steady_wander(twin, 11, speed_rad_s=2.0, ticks=300)
 
 
 def test_every_hand_over_gives_the_python_frames(make_twin):
