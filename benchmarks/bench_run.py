@@ -20,10 +20,12 @@ in-process in a ``LockstepRunner``, lockstep clock) and prints, from one run:
   nodes replaced by their recorded frames (each step drains the bus and sends
   what the nodes sent at that step): the ceiling of any node emulation on
   this bus, the controller unchanged;
-* the per-stage split (median µs per tick): nodes step (``LockstepRunner.step``),
-  controller read/decode (``_read_frames``), sequencer+IK (``CellSequencer.step``),
-  encode+send (``_send``). The stages are timed by wrapping those methods on
-  the instances; the wrappers add ~0.2 µs per stage to the figures above.
+* with ``--stages``: the per-stage split (median µs per tick): nodes step
+  (``LockstepRunner.step``), controller read/decode (``_read_frames``),
+  sequencer+IK (``CellSequencer.step``), encode+send (``_send``). The stages
+  are timed by wrapping those methods on the instances; the wrappers then
+  add ~0.2 µs per stage to the figures above, so they are off by default
+  (the speed and compute are those of ``weldemu run``).
 
 ``--seconds N`` stops after N emulated seconds (the run then ends in WELD,
 not DONE) for quick iterations; ``--log FILE`` records every frame
@@ -233,6 +235,7 @@ def main() -> int:
     parser.add_argument("--seconds", type=float, default=None, help="stop after this much emulated time")
     parser.add_argument("--log", default=None, help="record every frame (candump -L .log)")
     parser.add_argument("--profile", default=None, help="write a cProfile of the loop to this file")
+    parser.add_argument("--stages", action="store_true", help="time the loop's four stages (adds ~1 us a tick)")
     parser.add_argument("--nodes-ceiling", action="store_true",
                         help="run again with the nodes replaced by their recorded frames")
     args = parser.parse_args()
@@ -250,10 +253,11 @@ def main() -> int:
 
     stages: dict[str, list[int]] = {name: [] for name in
                                     ("nodes step", "controller read/decode", "sequencer+IK", "encode+send")}
-    runner.step = _timed(stages["nodes step"], runner.step)
-    ctrl._read_frames = _timed(stages["controller read/decode"], ctrl._read_frames)
-    ctrl.sequencer.step = _timed(stages["sequencer+IK"], ctrl.sequencer.step)
-    ctrl._send = _timed(stages["encode+send"], ctrl._send)
+    if args.stages:
+        runner.step = _timed(stages["nodes step"], runner.step)
+        ctrl._read_frames = _timed(stages["controller read/decode"], ctrl._read_frames)
+        ctrl.sequencer.step = _timed(stages["sequencer+IK"], ctrl.sequencer.step)
+        ctrl._send = _timed(stages["encode+send"], ctrl._send)
 
     limit_ticks = None if args.seconds is None else round(args.seconds / ctrl.tick_s)
 
@@ -276,7 +280,8 @@ def main() -> int:
     print(f"outside compute    {outside_us:.1f} us per tick of wall time outside the controller's compute "
           f"(nodes, bus, loop); 10x real time allows 100 us for everything")
     print(f"missed feedback    {report['missed_feedback']}  rejected {report['rejected_frames']}")
-    print("per-stage median (us/tick): " + "  ".join(f"{name} {_median_us(s):.1f}" for name, s in stages.items()))
+    if args.stages:
+        print("per-stage median (us/tick): " + "  ".join(f"{name} {_median_us(s):.1f}" for name, s in stages.items()))
     if args.nodes_ceiling:
         replay_cell, replay_clock, replay = _build(program, plan, None)
         replay.nodes.step = _replaying(recorded, replay.nodes.bus)

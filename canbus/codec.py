@@ -283,6 +283,7 @@ class CellCodec:
         self._wps_id_set = frozenset((wps.frame_id,))
         self._wps_crc = self._by_name[wps.name].crc_slice
         self._wps_unpack = TupleUnpacker(wps, WPS_STATUS_SIGNALS).unpack
+        self._wps_pack = LinearPacker(wps, WPS_STATUS_SIGNALS).pack
         arc = self.message("ArcCommand")
         self._arc_id, self._arc_crc = arc.frame_id, self._by_name[arc.name].crc_slice
         self._arc_pack = LinearPacker(arc, ARC_COMMAND_SIGNALS).pack
@@ -542,6 +543,15 @@ class CellCodec:
             return WpsStatusFrame(*values)
         outcome = self._checked_outcome(msg, self._wps_id_set, "WpsStatus")
         return WpsStatusFrame(*(outcome.signals[name] for name in WPS_STATUS_SIGNALS))
+
+    def encode_wps_status(self, state: int, counter: int, arc_established: int, wire_stick: int, gas_valve: int,
+                          fault: int, current_a: float, voltage_v: float, wire_feed_m_min: float,
+                          timestamp: float = 0.0) -> can.Message:
+        """WpsStatus (value-table signals as their numbers), CRC filled in: the bytes of
+        ``encode("WpsStatus", ...)``; raises cantools ``EncodeError`` for a value outside its DBC range."""
+        data = self._wps_pack((state, counter, arc_established, wire_stick, gas_valve, fault, current_a, voltage_v,
+                               wire_feed_m_min))
+        return self._frame(self._wps_id, self._with_crc(self._wps_id, data, self._wps_crc), timestamp)
 
     def encode_arc_command(self, mode: int, alive: int, current_a: float, voltage_v: float, wire_feed_m_min: float,
                            crater_current_a: float, crater_voltage_v: float, crater_wire_feed_m_min: float,

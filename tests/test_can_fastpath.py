@@ -191,6 +191,22 @@ def test_encode_arc_command_equals_cantools(mode, alive, current, voltage, wire,
     assert bytes(CODEC.encode_arc_command(*values).data) == expected
 
 
+@settings(max_examples=500, deadline=None)
+@given(st.integers(0, 7), st.integers(0, 255), st.integers(0, 1), st.integers(0, 1), st.integers(0, 1),
+       st.integers(0, 255), st.integers(0, 10000), st.integers(0, 10000), st.integers(-3000, 3000),
+       st.floats(-0.49, 0.49))
+def test_encode_wps_status_equals_cantools(state, counter, arc, stick, gas, fault, current, voltage, wire, jitter):
+    """The fast WpsStatus encoder gives cantools' strict encode's bytes, CRC included; the physical
+    values are off the grid by up to half a step (the power source sends measured values)."""
+    values = (state, counter, arc, stick, gas, fault, min(max((current + jitter) / 10, 0.0), 1000.0),
+              min(max((voltage + jitter) / 100, 0.0), 100.0), min(max((wire + jitter) / 100, -30.0), 30.0))
+    message = CODEC.message("WpsStatus")
+    fields = dict(zip(("Wps_State", "Wps_Counter", "Wps_ArcEstablished", "Wps_WireStick", "Wps_GasValve",
+                       "Wps_Fault", "Wps_Current", "Wps_Voltage", "Wps_WireFeed"), values))
+    expected = with_valid_crc(message, message.encode({**fields, "Wps_Crc": 0}, strict=True))
+    assert bytes(CODEC.encode_wps_status(*values).data) == expected
+
+
 def test_encode_arc_command_raises_cantools_error_out_of_range():
     from cantools.database import EncodeError
     with pytest.raises(EncodeError):

@@ -283,6 +283,26 @@ def test_every_hand_over_gives_the_python_frames(make_twin):
     twin.assert_same_drives()
 
 
+def test_frames_the_runner_sends_for_the_bank_keep_the_python_order(make_twin):
+    # While banked, the runner sends the bank's DriveFeedback itself unless a drive's own heartbeat
+    # is due, a controller heartbeat reached the drives, or two SYNCs came in one step: each of
+    # those, apart and together, must give the Python drives' frames in their order.
+    twin = make_twin(initial_rad=START)
+    script = Script(twin, wander(9, START, speed_rad_s=1.5))
+    script.start()
+    beats = []
+    for tick in range(450):
+        beat = tick % 100 in (37, 0)        # apart from the drives' heartbeats, and on them
+        script.tick(heartbeat_due=False, extra=[heartbeat()] if beat else [])
+        if tick % 50 == 20:                  # two cycles' frames before one step
+            first = setpoints(script.targets(), ENABLE, script.counter + 1)
+            script.t += 1
+            script.tick(heartbeat_due=False, extra=[first, sync(script.counter + 1)], counter_step=2)
+        beats.append(twin.bank.engaged)
+    assert all(beats[10:])
+    twin.assert_same_drives()
+
+
 def test_fault_reset_level_is_handed_back(make_twin):
     # The level of the fault-reset bit matters at the first control word evaluated in FAULT. Silence
     # (no SYNC, setpoints or heartbeat) leads there with none evaluated: SYNC timeout, quick stop,

@@ -17,8 +17,11 @@ leaves the rest to the Python drives, which stay the reference:
   that frame, as do a watchdog or controller-heartbeat deadline reached at a
   poll; the next step engages again once all drives are steady;
 * controller heartbeats still go to the Python drives (they only move the
-  heartbeat deadline), and the drives' own heartbeats are still sent by
-  ``CanNode.poll``, which skips only the timers the bank has shown not due.
+  heartbeat deadline, and queue no frame: a banked drive has no error to
+  clear); the DriveFeedback frames of a SYNC wait in the bank
+  (``pending_feedback``) for the runner, which sends them itself while no
+  banked drive's own heartbeat is due (``feedback_to_send``) and otherwise queues
+  them to their drives and polls those, as a release does.
 
 Without the compiled core (no C compiler at install) ``for_nodes`` returns
 ``None`` and the Python drives do everything, with the same frames.
@@ -80,8 +83,12 @@ class DriveBank:
         self._sp_id, self._sync_id = ids.JOINT_SETPOINTS_ID, ids.SYNC_ID
         self._heartbeat_id = ids.heartbeat_id(ids.CONTROLLER_NODE_ID)
         self._due_s = 0.0                       # the earliest SYNC or setpoint deadline
+        self._watchdog_s = 0.0                  # the earliest controller-heartbeat deadline
+        self._watchdog_stale = True             # a controller heartbeat went to the drives since
+        self._beats_s = 0.0                     # the earliest heartbeat a drive sends
         self._sync_s: float | None = None       # the last SYNC answered while engaged
         self._feedback: list[can.Message | None] = [None] * len(drives)
+        self._pending: list[can.Message] = []    # this step's DriveFeedback, not yet sent
 
     @classmethod
     def for_nodes(cls, nodes: Sequence[CanNode]) -> DriveBank | None:
@@ -107,14 +114,28 @@ class DriveBank:
         for j, (state, _) in enumerate(states):
             self.core.load(j, state)
         self._due_s = min(timers_due_s for _, timers_due_s in states)
+        self._watchdog_stale = True
+        self.rearm_beats()
         self._sync_s = None
         self.engaged = True
 
     def release(self) -> None:
-        """Hand the state back to the Python drives."""
+        """Hand the state back to the Python drives (with this step's DriveFeedback queued to them)."""
         for j, drive in enumerate(self.drives):
             drive.take_bank_state(self.core.state(j), self._sync_s, self._feedback[j])
+        self.queue_pending()
         self.engaged = False
+
+    def pending_feedback(self) -> list[can.Message]:
+        """The DriveFeedback frames of this step's SYNC, in drive order (empty: none), handed over."""
+        pending, self._pending = self._pending, []
+        return pending
+
+    def queue_pending(self) -> None:
+        """Queue this step's DriveFeedback frames to their drives, for their ``poll`` to send."""
+        drives = self.drives
+        for i, feedback in enumerate(self.pending_feedback()):     # more than one SYNC: drive by drive, in order
+            drives[i % len(drives)].queue(feedback)
 
     # -- while engaged --------------------------------------------------------
     def take(self, msg: can.Message, now_s: float) -> bool:
@@ -122,6 +143,7 @@ class DriveBank:
         it); False after a release, or for a controller heartbeat (theirs to take)."""
         frame_id = msg.arbitration_id
         if frame_id == self._heartbeat_id:
+            self._watchdog_stale = True
             return False
         try:
             if frame_id == self._sp_id:
@@ -139,16 +161,31 @@ class DriveBank:
         payloads = self.core.sync(counter)
         if payloads is None:
             return False
-        for j, (drive, frame_id, data) in enumerate(zip(self.drives, self._df_ids, payloads)):
-            self._feedback[j] = feedback = CellFrame.fd(frame_id, data, 0.0)
-            drive.queue(feedback)
+        self._feedback = feedback = [CellFrame.fd(frame_id, data, 0.0)
+                                     for frame_id, data in zip(self._df_ids, payloads)]
+        self._pending += feedback
         self._sync_s = now_s
         self._due_s = min(due_s(now_s + self._sync_timeout_s), due_s(now_s + self._setpoint_timeout_s))
         return True
 
     def timers_due(self, now_s: float) -> bool:
         """Whether a drive's own timer (SYNC, setpoint, controller heartbeat) is due at ``now_s``."""
-        return now_s >= self._due_s or any(now_s >= d.heartbeat_due_s for d in self.drives)
+        if self._watchdog_stale:
+            self._watchdog_s = min(d.heartbeat_due_s for d in self.drives)
+            self._watchdog_stale = False
+        return now_s >= self._due_s or now_s >= self._watchdog_s
+
+    def feedback_to_send(self, now_s: float) -> list[can.Message] | None:
+        """This step's DriveFeedback frames (drive order; empty: no SYNC) when they are all the banked
+        drives send at ``now_s``, for the caller to send; ``None`` (nothing handed over) when a drive's
+        own heartbeat is due or more than one SYNC was answered: the drives' ``poll`` must send them."""
+        if now_s >= self._beats_s or len(self._pending) > len(self.drives):
+            return None
+        return self.pending_feedback()
+
+    def rearm_beats(self) -> None:
+        """Re-read the drives' heartbeat schedules (after their ``poll`` ran)."""
+        self._beats_s = min(d.nmt.beat_due_s for d in self.drives)
 
 
 def _feedback_layout_is_the_cores(codec) -> bool:

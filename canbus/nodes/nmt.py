@@ -96,6 +96,11 @@ class NmtSlave:
         self.operational = state is _OPERATIONAL
         self.emcy_allowed = state is _PRE_OPERATIONAL or state is _OPERATIONAL
 
+    @property
+    def beat_due_s(self) -> float:
+        """When ``heartbeat`` next returns a state (0 before the boot-up message)."""
+        return self._beat_due_s
+
     def command(self, command: int, node_id: int) -> NmtCommand | None:
         """Execute an NMT frame; returns the command if it addressed this node and is known.
 

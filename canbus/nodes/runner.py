@@ -107,6 +107,10 @@ class LockstepRunner:
         self._unbanked_routes = {frame_id: tuple(n for n in targets if n not in banked)
                                  for frame_id, targets in self._routes.items() if banked.intersection(targets)}
         self._banked = tuple(node in banked for node in self.nodes)
+        # The nodes after the banked drives, when those lead the node list (the usual case): a step
+        # whose banked drives send only their feedback sends it, then polls just these.
+        leading = len(banked)
+        self._after_bank = self.nodes[leading:] if banked and all(self._banked[:leading]) else None
 
     def hand_back(self) -> None:
         """Bring the banked drives' Python state up to date (the drive bank, if engaged, gives it back;
@@ -141,12 +145,24 @@ class LockstepRunner:
         if bank is not None and bank.engaged and bank.timers_due(now_s):
             bank.release()
         engaged = bank is not None and bank.engaged
+        polled = self.nodes
         sent: list[can.Message] = []
-        for node, banked in zip(self.nodes, self._banked):
+        if engaged:
+            if self._after_bank is not None:
+                direct = bank.feedback_to_send(now_s)
+                if direct is not None:
+                    for msg in direct:
+                        bus.send(msg)
+                    sent, polled = direct, self._after_bank
+            if polled is self.nodes:
+                bank.queue_pending()
+        for node, banked in zip(polled, self._banked[len(self.nodes) - len(polled):]):
             out = node.poll(now_s, timers=not (engaged and banked))
             for msg in out:
                 bus.send(msg)
             sent += out
+        if engaged and polled is self.nodes:
+            bank.rearm_beats()
         return sent
 
 

@@ -167,7 +167,6 @@ class WpsNode(CanNode):
     """The emulated welding power source; see the module docstring."""
 
     __slots__ = ("config", "_alive", "_ignition_fail", "_arc_loss", "_wire_stick", "_gas_fault", "_injects_faults",
-                 "_status_name",
                  # state of the application (_reset_application)
                  "state", "fault", "wire_stick", "command", "current_a", "voltage_v", "wire_feed_m_min",
                  "ignition_attempts", "_rng", "_fresh_s", "_watchdog_due_s", "_entered_s", "_gas_on_s", "_physics_s",
@@ -186,7 +185,6 @@ class WpsNode(CanNode):
         self._wire_stick = tuple(f for f in self.faults if f.kind is FaultKind.WIRE_STICK)
         self._gas_fault = tuple(f for f in self.faults if f.kind is FaultKind.GAS_FAULT)
         self._injects_faults = bool(self._arc_loss or self._gas_fault)     # checked at every poll
-        self._status_name = codec.db.get_message_by_frame_id(ids.WPS_STATUS_ID).name
         self._reset_application(0.0)
 
     # -- state ---------------------------------------------------------------
@@ -404,14 +402,12 @@ class WpsNode(CanNode):
         self._status_due_s = due_s(now_s + self.config.status_period_s)
         self._status_counter = next_counter(self._status_counter)
         cfg = self.config
-        self._out.append(self.codec.encode(self._status_name, {
-            "Wps_State": int(self.state), "Wps_Counter": self._status_counter,
-            "Wps_ArcEstablished": int(self.arc_established), "Wps_WireStick": int(self.wire_stick),
-            "Wps_GasValve": int(self.gas_valve_open), "Wps_Fault": int(self.fault),
-            "Wps_Current": self._measured(self.current_a, cfg.current_noise_a, 0.0, 1000.0),
-            "Wps_Voltage": self._measured(self.voltage_v, cfg.voltage_noise_v, 0.0, 100.0),
-            "Wps_WireFeed": min(max(self.wire_feed_m_min, -30.0), 30.0),
-        }))
+        self._out.append(self.codec.encode_wps_status(
+            int(self.state), self._status_counter, int(self.arc_established), int(self.wire_stick),
+            int(self.gas_valve_open), int(self.fault),
+            self._measured(self.current_a, cfg.current_noise_a, 0.0, 1000.0),
+            self._measured(self.voltage_v, cfg.voltage_noise_v, 0.0, 100.0),
+            min(max(self.wire_feed_m_min, -30.0), 30.0)))
 
     # -- timers ----------------------------------------------------------------
     def _tick(self, now_s: float) -> None:

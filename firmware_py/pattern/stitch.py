@@ -353,6 +353,7 @@ class StitchSequencer:
         self._timer = 0
         self._ticks_in_state = 0
         self._move: TrapezoidMove | None = None
+        self._move_ticks = 0                   # self._move.ticks(dt), fixed for the move
         self._move_t = 0.0
         self._feed = 1.0
         self._move_origin = 0.0
@@ -479,7 +480,7 @@ class StitchSequencer:
     def _start_move(self, move: TrapezoidMove, sign: float, on_lift: bool = False) -> None:
         self._move, self._move_sign, self._move_on_lift = move, sign, on_lift
         self._move_origin = self._lift if on_lift else self._s
-        self._timer = move.ticks(self._dt)
+        self._timer = self._move_ticks = move.ticks(self._dt)
         self._move_t = 0.0
 
     def _enter_approach(self) -> None:
@@ -584,7 +585,7 @@ class StitchSequencer:
         if move is None or self._timer <= 0:
             self._speed = 0.0
             return True
-        total_s = move.ticks(self._dt) * self._dt      # the last whole tick lands on the target
+        total_s = self._move_ticks * self._dt      # the last whole tick lands on the target
         self._move_t = min(total_s, self._move_t + self._feed * self._dt)
         pos = self._move_origin + self._move_sign * move.position_mm(self._move_t)
         speed = move.speed_mm_s(self._move_t) * self._feed
@@ -652,7 +653,7 @@ class StitchSequencer:
                 self._enter_arc_end()
             return cmd
         done = self._advance_move()
-        n = self._move.ticks(self._dt) if self._move is not None else 1
+        n = self._move_ticks if self._move is not None else 1
         fraction = 1.0 if self.crater.mode != "ramp_down" else (n - self._timer) / n
         cmd = self._crater_command(fraction)
         if done:
