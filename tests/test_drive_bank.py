@@ -285,21 +285,22 @@ def test_every_hand_over_gives_the_python_frames(make_twin):
 
 def test_frames_the_runner_sends_for_the_bank_keep_the_python_order(make_twin):
     # While banked, the runner sends the bank's DriveFeedback itself unless a drive's own heartbeat
-    # is due, a controller heartbeat reached the drives, or two SYNCs came in one step: each of
-    # those, apart and together, must give the Python drives' frames in their order.
+    # is due or two SYNCs came in one step: either must give the Python drives' frames in their order.
+    # Controller heartbeats, apart from the drives' heartbeats and on them, move the watchdog deadline
+    # the bank keeps: the bank must stay engaged past the first one's deadline.
     twin = make_twin(initial_rad=START)
     script = Script(twin, wander(9, START, speed_rad_s=1.5))
     script.start()
-    beats = []
+    engaged = []
     for tick in range(450):
-        beat = tick % 100 in (37, 0)        # apart from the drives' heartbeats, and on them
+        beat = tick % 100 in (37, 0)
         script.tick(heartbeat_due=False, extra=[heartbeat()] if beat else [])
         if tick % 50 == 20:                  # two cycles' frames before one step
             first = setpoints(script.targets(), ENABLE, script.counter + 1)
             script.t += 1
             script.tick(heartbeat_due=False, extra=[first, sync(script.counter + 1)], counter_step=2)
-        beats.append(twin.bank.engaged)
-    assert all(beats[10:])
+        engaged.append(twin.bank.engaged)
+    assert all(engaged[10:])
     twin.assert_same_drives()
 
 

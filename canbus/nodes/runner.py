@@ -22,6 +22,7 @@
 """
 from __future__ import annotations
 
+import itertools
 import logging
 import threading
 import time
@@ -145,23 +146,23 @@ class LockstepRunner:
         if bank is not None and bank.engaged and bank.timers_due(now_s):
             bank.release()
         engaged = bank is not None and bank.engaged
-        polled = self.nodes
-        sent: list[can.Message] = []
-        if engaged:
-            if self._after_bank is not None:
-                direct = bank.feedback_to_send(now_s)
-                if direct is not None:
-                    for msg in direct:
-                        bus.send(msg)
-                    sent, polled = direct, self._after_bank
-            if polled is self.nodes:
+        direct = bank.feedback_to_send(now_s) if engaged and self._after_bank is not None else None
+        if direct is not None:      # the banked drives send only their feedback: poll the others
+            sent = direct
+            for msg in sent:
+                bus.send(msg)
+            polled = zip(self._after_bank, itertools.repeat(False))
+        else:
+            if engaged:
                 bank.queue_pending()
-        for node, banked in zip(polled, self._banked[len(self.nodes) - len(polled):]):
+            sent = []
+            polled = zip(self.nodes, self._banked)
+        for node, banked in polled:
             out = node.poll(now_s, timers=not (engaged and banked))
             for msg in out:
                 bus.send(msg)
             sent += out
-        if engaged and polled is self.nodes:
+        if engaged and direct is None:
             bank.rearm_beats()
         return sent
 
