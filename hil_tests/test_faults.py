@@ -70,16 +70,19 @@ def _tcp_y_mm(q_rad: np.ndarray) -> float:
 def test_arc_loss_restart_with_overlap(vcan0, can_utils, tmp_path):
     """``wps:arc_loss=T`` (T s after the arc is established) with ``[arc.loss] mode = "restart"``:
     stop, back up by overlap_mm (never before the seam start), re-ignite. The loss time is relative to
-    the weld (1 s of the nodes' wall clock: tens of ticks of a lockstep weld in the guest, well
-    inside the 8 mm seam), so no guessing of the run's wall-clock schedule is needed."""
-    overlap_mm, seam_mm = 0.5, 8.0
+    the weld, 1.5 s of the nodes' wall clock: 15-120 ticks of a lockstep weld in the guest (12-100 ms
+    a tick), inside the 4 mm seam at any guest speed below real time. How far the torch got in
+    that time depends on the guest, so the expected restart point is computed from the loss point
+    read off the capture; the 0.1 mm overlap is 10 ticks of travel, so it is the overlap, not the
+    clamp at the seam start, whenever the loss came after the 0.05 mm of the acceleration ramp."""
+    overlap_mm, seam_mm = 0.1, 4.0
     program = programs.write_program(tmp_path / "line.toml", seam_mm=seam_mm, extra=f"""
 [arc.loss]
 mode = "restart"
 overlap_mm = {overlap_mm:g}
 max_restarts = 1
 """)
-    result, frames, _ = run_program(vcan0, program, tmp_path, node_groups=[{"inject": ["wps:arc_loss=1.0"]}])
+    result, frames, _ = run_program(vcan0, program, tmp_path, node_groups=[{"inject": ["wps:arc_loss=1.5"]}])
     assert result.returncode == 0, result.output
     assert (result.report["result"], result.report["stitches"]) == ("ok", 1)
     cap = Capture.decode(frames)
@@ -95,7 +98,7 @@ max_restarts = 1
     at_loss_mm = y[index < lost_index][-1]
     reignite_mm = y[index < arc_on[1].index][-1]
     seam_start_mm = -seam_mm / 2
-    assert at_loss_mm > seam_start_mm + 0.05          # the loss came mid-seam, after some welding
+    assert seam_start_mm < at_loss_mm < -seam_start_mm     # the loss came mid-seam, after some welding
     # The restart point is the loss point less the overlap, never before the seam start (docs/stitch.md);
     # the tolerance covers the one tick between the report and the controller seeing it (10 um at 10 mm/s).
     expected_mm = max(seam_start_mm, at_loss_mm - overlap_mm)

@@ -75,8 +75,8 @@ def test_paper_line_380mm(vcan0, can_utils, tmp_path):
     """examples/line_380mm.toml, the paper's 380 mm line, in full.
 
     Run at 100 mm/s instead of the paper's 7 mm/s (the program's travel speed is
-    the only change): at 7 mm/s the weld alone is 54 000 ticks, about 45 min of
-    guest time at the ~50 ms a lockstep tick costs under emulation; at 100 mm/s
+    the only change): at 7 mm/s the weld alone is 54 000 ticks, about 12 min of
+    guest time at the ~13 ms a lockstep tick costs under emulation; at 100 mm/s
     it is ~4 000 ticks. Preflow 0.3 s and crater 0.4 s stay the file's.
     """
     text = (REPO / "examples" / "line_380mm.toml").read_text()

@@ -1,8 +1,9 @@
-"""Fault-spec grammar, node selection, the threaded runner and the ``weldemu nodes`` command."""
+"""Fault-spec grammar, node selection, the real-bus node server and the ``weldemu nodes`` command."""
 from __future__ import annotations
 
 import threading
 
+import can
 import pytest
 
 from canbus import ids
@@ -10,7 +11,7 @@ from canbus.bus import open_bus, receive_filters
 from canbus.codec import CellCodec
 from canbus.nodes.faults import FaultKind, FaultSpec, parse_fault, parse_faults
 from canbus.nodes.nmt import NmtCommand, due_s, reached
-from canbus.nodes.runner import build_nodes, dbc_node_name, parse_only, run_on_buses
+from canbus.nodes.runner import build_nodes, dbc_node_name, parse_only, serve_on_bus, union_filters
 from weldemu.cli import main as cli_main
 from weldemu.errors import UserError
 
@@ -88,41 +89,99 @@ def test_kernel_filter_lists_are_the_nodes_ids():
     assert {0x000, 0x181, 0x701} <= wps and 0x281 not in wps
 
 
-def test_threaded_runner_on_separate_bus_objects():
-    # One bus object per node on a shared virtual channel, as on socketcan: the nodes boot,
-    # start on NMT and answer SYNC from their own threads. No wall-clock timing is asserted.
-    channel = "nodes-threaded-test"
-    controller = open_bus("virtual", channel)
+def test_union_filters_are_every_nodes_ids_once():
+    nodes = build_nodes(CODEC, ("drive1", "drive2", "wps"))
+    union = [f["can_id"] for f in union_filters(nodes)]
+    each = {f["can_id"] for node in nodes for f in receive_filters(dbc_node_name(node), CODEC.db)}
+    assert union == sorted(each)
+    assert 0x181 in union and 0x281 in union        # the WPS's ArcCommand, the drives' JointSetpoints
+
+
+def _serve_in_thread(nodes, bus):
     stop = threading.Event()
-    nodes = build_nodes(CODEC, ("drive1", "wps"))
     result = {}
-    thread = threading.Thread(target=lambda: result.update(stats=run_on_buses(
-        nodes, lambda node: open_bus("virtual", channel,
-                                     can_filters=receive_filters(dbc_node_name(node), CODEC.db)), stop)))
+    thread = threading.Thread(target=lambda: result.update(stats=serve_on_bus(nodes, bus, stop)))
     thread.start()
+    return stop, thread, result
+
+
+def test_node_server_answers_sync_and_counts_per_node():
+    # The nodes on one bus object with the union of their filters, as `weldemu nodes` runs them: they
+    # boot, start on NMT and answer SYNC. Counts are per node: what its filters admit, what it sent.
+    channel = "nodes-served-test"
+    controller = open_bus("virtual", channel)
+    nodes = build_nodes(CODEC, ("drive1", "wps"))
+    stop, thread, result = _serve_in_thread(nodes, open_bus("virtual", channel, can_filters=union_filters(nodes)))
+    sent_by_controller = 0
+    received = []
     try:
-        seen = set()
         def wait_for(arb_id, send=None, tries=200):
+            nonlocal sent_by_controller
             for _ in range(tries):
                 if send is not None:
                     controller.send(send())
+                    sent_by_controller += 1
                 msg = controller.recv(timeout=0.05)
                 while msg is not None:
-                    seen.add(msg.arbitration_id)
+                    received.append(msg)
                     if msg.arbitration_id == arb_id:
                         return msg
                     msg = controller.recv(timeout=0)
             raise AssertionError(f"no frame 0x{arb_id:X}")
         wait_for(ids.heartbeat_id(2))
+        wait_for(ids.heartbeat_id(ids.WPS_NODE_ID))
         controller.send(CODEC.encode("NMT", {"NMT_Command": int(NmtCommand.START), "NMT_NodeId": 0}))
+        sent_by_controller += 1
         fb = wait_for(ids.drive_feedback_id(1), send=lambda: CODEC.encode("SYNC", {"SYNC_Counter": 7}))
         assert CODEC.decode_drive_feedback(fb).counter == 7
     finally:
         stop.set()
         thread.join(timeout=5)
-        controller.shutdown()
     assert not thread.is_alive()
-    assert all(not s.errors for s in result["stats"].values())
+    while (msg := controller.recv(timeout=0)) is not None:     # what was sent before the server stopped
+        received.append(msg)
+    controller.shutdown()
+    stats = result["stats"]
+    drive_ids = {ids.heartbeat_id(2), ids.drive_feedback_id(1), CODEC.frame_id("EMCY_Drive1")}
+    wps_ids = {ids.heartbeat_id(ids.WPS_NODE_ID), CODEC.frame_id("WpsStatus"), CODEC.frame_id("EMCY_Wps")}
+    assert stats["drive1"].sent == sum(m.arbitration_id in drive_ids for m in received) > 0
+    assert stats["wps"].sent == sum(m.arbitration_id in wps_ids for m in received) > 0
+    assert stats["drive1"].sent + stats["wps"].sent == len(received)
+    # NMT and SYNC are for both nodes
+    assert stats["drive1"].received == stats["wps"].received == sent_by_controller
+    assert stats["drive1"].send_errors == stats["wps"].send_errors == 0
+
+
+def test_node_server_counts_a_failed_send_and_goes_on():
+    channel = "nodes-send-error-test"
+    controller = open_bus("virtual", channel)
+    nodes = build_nodes(CODEC, ("drive1",))
+    bus = open_bus("virtual", channel, can_filters=union_filters(nodes))
+    real_send = bus.send
+    failures = []
+
+    def send_failing_first(msg, timeout=None):
+        if not failures:
+            failures.append(msg)
+            raise can.CanOperationError("No buffer space available")
+        real_send(msg, timeout)
+
+    bus.send = send_failing_first
+    stop, thread, result = _serve_in_thread(nodes, bus)
+    try:
+        seen = None
+        for _ in range(200):
+            seen = controller.recv(timeout=0.05)
+            if seen is not None:
+                break
+    finally:
+        stop.set()
+        thread.join(timeout=5)
+        controller.shutdown()
+    # the boot-up heartbeat was lost; the next heartbeat (state PRE_OPERATIONAL) got through
+    assert failures and failures[0].data[0] == 0
+    assert seen is not None and seen.arbitration_id == ids.heartbeat_id(2) and seen.data[0] == 0x7F
+    assert result["stats"]["drive1"].send_errors == 1 and result["stats"]["drive1"].sent >= 1
 
 
 def test_cli_bad_inject_is_one_line_exit_2(capsys):

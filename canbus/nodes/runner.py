@@ -1,4 +1,4 @@
-"""Run a set of emulated nodes: stepped in lockstep, or as threads on a real bus.
+"""Run a set of emulated nodes: stepped by the controller's loop, or served on a real bus.
 
 * ``LockstepRunner(bus, nodes).step(now_s)``: the controller's loop calls it
   once per tick with the emulated time. Every frame waiting on ``bus`` is
@@ -12,13 +12,15 @@
   frames. Drives in their steady state are served by the C drive bank
   (``canbus.nodes.bank``, same frames); while it is engaged their Python
   objects lag behind, until ``hand_back()``.
-* ``run_on_buses(nodes, open_bus, stop)``: one thread and one bus object per
-  node (on socketcan: one socket with kernel filters for the node's ids). A
-  thread waits for a frame at most ``poll_period_s``, hands it to its node
-  with the node clock (seconds since start, ``time.monotonic``), polls the
-  node and sends what it returns. Received SYNCs therefore step the drives;
-  the wall clock drives heartbeats and watchdogs. ``stop`` (a
-  ``threading.Event``) ends the threads; buses are shut down on the way out.
+* ``serve_on_bus(nodes, bus, stop)``: ``weldemu nodes`` on a real bus. One
+  bus object (on socketcan: one socket whose kernel filters are the union of
+  the nodes' receive filters) and one thread: wait for a frame at most
+  ``poll_period_s``, then a ``LockstepRunner`` step with the node clock
+  (seconds since start, ``time.monotonic``): the same routing by the nodes'
+  filters and the same drive bank as in-process. Received SYNCs therefore
+  step the drives; the wall clock drives heartbeats and watchdogs. ``stop``
+  (a ``threading.Event``, set by the signal handlers) ends the loop; the bus
+  is shut down on the way out.
 """
 from __future__ import annotations
 
@@ -27,7 +29,7 @@ import logging
 import threading
 import time
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import can
 
@@ -119,7 +121,8 @@ class LockstepRunner:
         if self.bank is not None and self.bank.engaged:
             self.bank.release()
 
-    def _receivers(self, msg: can.Message) -> Sequence[CanNode]:
+    def receivers(self, msg: can.Message) -> Sequence[CanNode]:
+        """The nodes ``msg`` is delivered to (their receive filters admit it)."""
         if not self.filtered:
             return self.nodes
         if msg.is_extended_id:
@@ -134,7 +137,7 @@ class LockstepRunner:
             bank.engage()
         while (msg := bus.recv(timeout=0)) is not None:
             frame = None
-            receivers = self._receivers(msg)
+            receivers = self.receivers(msg)
             if (bank is not None and bank.engaged and not msg.is_extended_id
                     and (unbanked := self._unbanked_routes.get(msg.arbitration_id & STANDARD_ID_MASK)) is not None
                     and bank.take(msg, now_s)):
@@ -168,94 +171,90 @@ class LockstepRunner:
 
 
 @dataclass
-class ThreadStats:
-    """What one node's thread did."""
+class NodeStats:
+    """What one node did on a real bus: frames delivered to it, frames it sent, sends that failed."""
 
     received: int = 0
     sent: int = 0
     send_errors: int = 0
-    errors: list[str] = field(default_factory=list)
 
 
-class _SharedLogger:
-    """One python-can Logger fed by several threads (the frames the nodes send)."""
+class _ServedBus:
+    """The node process's bus as its ``LockstepRunner`` sees it.
 
-    def __init__(self, path: str | None) -> None:
-        self._logger = can.Logger(path) if path else None
-        self._lock = threading.Lock()
+    ``wait`` blocks for the next frame (at most the poll period) and holds
+    it for the step's first ``recv``; frames are counted per receiving node
+    and per sender; a send that fails (ENOBUFS on a full tx queue) is counted
+    and dropped, as a node's CAN controller would drop it, and the others go
+    on; sent frames go to the optional ``can.Logger``.
+    """
 
-    def __call__(self, msg: can.Message) -> None:
+    def __init__(self, bus: can.BusABC, nodes: Sequence[CanNode], logger: can.Logger | None) -> None:
+        self._bus = bus
+        self._held: can.Message | None = None
+        self._logger = logger
+        self.stats = {node.name: NodeStats() for node in nodes}
+        by_dbc_name = {dbc_node_name(node): self.stats[node.name] for node in nodes}
+        # Every frame a node sends is a DBC message with that node as its one sender.
+        self._sender_stats = {m.frame_id: by_dbc_name[sender] for m in nodes[0].codec.db.messages
+                              for sender in m.senders if sender in by_dbc_name}
+        self.receivers: Callable[[can.Message], Sequence[CanNode]] = lambda msg: ()
+
+    def wait(self, timeout_s: float) -> None:
+        self._held = self._bus.recv(timeout=timeout_s)
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        msg, self._held = self._held, None
+        if msg is None:
+            msg = self._bus.recv(timeout=timeout)
+        if msg is not None:
+            for node in self.receivers(msg):
+                self.stats[node.name].received += 1
+        return msg
+
+    def send(self, msg: can.Message) -> None:
+        stats = self._sender_stats[msg.arbitration_id]
+        try:
+            self._bus.send(msg)
+        except can.CanError as exc:
+            stats.send_errors += 1
+            log.warning("send of 0x%03X failed: %s", msg.arbitration_id, exc)
+            return
+        stats.sent += 1
         if self._logger is not None:
-            with self._lock:
-                self._logger(msg)
-
-    def close(self) -> None:
-        if self._logger is not None:
-            with self._lock:
-                self._logger.stop()
+            self._logger(msg)
 
 
-def _serve(node: CanNode, bus: can.BusABC, stop: threading.Event, t0: float, poll_period_s: float,
-           record: Callable[[can.Message], None], stats: ThreadStats) -> None:
+def union_filters(nodes: Sequence[CanNode]) -> list[dict]:
+    """python-can ``can_filters`` admitting every id any of ``nodes`` receives (the one socket's)."""
+    filters = {f["can_id"]: f for node in nodes for f in receive_filters(dbc_node_name(node), node.codec.db)}
+    return [filters[frame_id] for frame_id in sorted(filters)]
+
+
+def serve_on_bus(nodes: Sequence[CanNode], bus: can.BusABC, stop: threading.Event, log_path: str | None = None,
+                 poll_period_s: float = DEFAULT_POLL_PERIOD_S, duration_s: float | None = None) -> dict[str, NodeStats]:
+    """Serve ``nodes`` on ``bus`` with the wall clock until ``stop`` is set (or ``duration_s`` passed).
+
+    ``bus`` should admit ``union_filters(nodes)`` (frames of other ids are
+    delivered to no node). ``log_path`` records every frame the nodes send
+    with ``can.Logger`` (format from the suffix: ``.log`` candump, ``.asc``,
+    ``.blf`` ...). The bus is shut down and the log flushed and closed on
+    return, also when a node raises. Returns the per-node statistics.
+    """
+    logger = can.Logger(log_path) if log_path else None
+    served = _ServedBus(bus, nodes, logger)
+    runner = LockstepRunner(served, nodes)
+    served.receivers = runner.receivers
+    t0 = time.monotonic()
     try:
         while not stop.is_set():
-            msg = bus.recv(timeout=poll_period_s)
+            served.wait(poll_period_s)
             now_s = time.monotonic() - t0
-            if msg is not None:
-                stats.received += 1
-                node.on_message(msg, now_s)
-            for out in node.poll(now_s):
-                try:
-                    bus.send(out)
-                except can.CanError as exc:   # e.g. ENOBUFS on a full tx queue: drop, count, go on
-                    stats.send_errors += 1
-                    log.warning("%s: send failed: %s", node.name, exc)
-                    continue
-                stats.sent += 1
-                record(out)
-    except Exception as exc:  # a thread must report, not vanish
-        stats.errors.append(f"{type(exc).__name__}: {exc}")
-        log.exception("%s: stopped by an error", node.name)
-        stop.set()
+            runner.step(now_s)
+            if duration_s is not None and now_s >= duration_s:
+                break
     finally:
         bus.shutdown()
-
-
-def run_on_buses(nodes: Sequence[CanNode], open_bus: Callable[[CanNode], can.BusABC], stop: threading.Event,
-                 log_path: str | None = None, poll_period_s: float = DEFAULT_POLL_PERIOD_S,
-                 duration_s: float | None = None) -> dict[str, ThreadStats]:
-    """Serve every node on its own bus until ``stop`` is set (or ``duration_s`` passed).
-
-    ``open_bus(node)`` opens that node's bus (with its receive filters).
-    ``log_path`` records every frame the nodes send with ``can.Logger``
-    (format from the suffix: ``.log`` candump, ``.asc``, ``.blf`` ...),
-    flushed and closed on return. Returns the per-node statistics.
-    """
-    buses = []
-    try:
-        for node in nodes:
-            buses.append(open_bus(node))
-    except BaseException:
-        for bus in buses:
-            bus.shutdown()
-        raise
-    record = _SharedLogger(log_path)
-    stats = {node.name: ThreadStats() for node in nodes}
-    t0 = time.monotonic()
-    threads = [threading.Thread(target=_serve, name=f"node-{node.name}", daemon=True,
-                                args=(node, bus, stop, t0, poll_period_s, record, stats[node.name]))
-               for node, bus in zip(nodes, buses)]
-    for thread in threads:
-        thread.start()
-    try:
-        if duration_s is None:
-            while not stop.wait(0.1):
-                pass
-        else:
-            stop.wait(duration_s)
-    finally:
-        stop.set()
-        for thread in threads:
-            thread.join()
-        record.close()
-    return stats
+        if logger is not None:
+            logger.stop()
+    return served.stats

@@ -1,4 +1,4 @@
-"""``weldemu nodes``: run the emulated drives and power source on a bus, one socket per node."""
+"""``weldemu nodes``: run the emulated drives and power source on a bus: one socket, one thread."""
 from __future__ import annotations
 
 import argparse
@@ -9,12 +9,12 @@ import signal
 import sys
 import threading
 
-from canbus.bus import add_bus_arguments, bus_from_args, receive_filters
+from canbus.bus import add_bus_arguments, bus_from_args
 from canbus.codec import CellCodec
 from canbus.ids import JOINT_COUNT
 from canbus.nodes.drive import DriveConfig
 from canbus.nodes.faults import parse_faults
-from canbus.nodes.runner import DEFAULT_POLL_PERIOD_S, build_nodes, dbc_node_name, parse_only, run_on_buses
+from canbus.nodes.runner import DEFAULT_POLL_PERIOD_S, build_nodes, parse_only, serve_on_bus, union_filters
 from canbus.nodes.wps import WpsConfig
 from weldemu.errors import UserError
 
@@ -110,21 +110,16 @@ def main(args: argparse.Namespace) -> int:
     try:
         logging.info("running %s%s", ", ".join(names),
                      f" with {', '.join(str(f) for f in faults)}" if faults else "")
-        stats = run_on_buses(
-            nodes, lambda node: bus_from_args(args, can_filters=receive_filters(dbc_node_name(node), codec.db)),
-            stop, log_path=args.log, poll_period_s=poll_period_s, duration_s=args.duration)
+        stats = serve_on_bus(nodes, bus_from_args(args, can_filters=union_filters(nodes)), stop,
+                             log_path=args.log, poll_period_s=poll_period_s, duration_s=args.duration)
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-    failed = False
     for node in nodes:
         s = stats[node.name]
         rejected = ", ".join(f"{reason.value} {count}" for reason, count in sorted(
             node.rejected.items(), key=lambda item: item[0].value)) or "none"
         logging.info("%s: received %d, sent %d, send errors %d, rejected: %s",
                      node.name, s.received, s.sent, s.send_errors, rejected)
-        for error in s.errors:
-            logging.error("%s: %s", node.name, error)
-            failed = True
     logging.shutdown()
-    return 1 if failed else 0
+    return 0
