@@ -9,6 +9,7 @@ velocity limits.
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -200,3 +201,23 @@ def test_arc_loss_restarts_with_overlap(tmp_path):
     restart = tcp[np.searchsorted(t, on_times[1])]
     # Backed up along the seam (-y to +y travel) by the overlap, give or take the stopping distance.
     assert at_loss[1] - restart[1] == pytest.approx(3.0, abs=0.05)
+
+
+@pytest.mark.parametrize("tick_hz", [250, 4000])
+def test_drives_model_the_controllers_sync_period(tmp_path, tick_hz):
+    # The in-process drives step their servo model by one SYNC period (1/tick_hz), not by a fixed
+    # 1 ms: at 250 Hz with a 1 ms model the axes fell behind in the move to the 380 mm line's start
+    # (four setpoints' worth of motion asked in one modelled millisecond, clamped by the speed limit)
+    # and the run aborted with a following error at tick 70.
+    text = (Path(__file__).parent.parent / "examples" / "line_380mm.toml").read_text()
+    assert "tick_hz = 1000" in text and "travel_speed_mm_s = 7.0" in text
+    program = tmp_path / "line_380mm.toml"
+    program.write_text(text.replace("tick_hz = 1000", f"tick_hz = {tick_hz}")
+                           .replace("travel_speed_mm_s = 7.0", "travel_speed_mm_s = 100.0"))
+    run = run_program(tmp_path, program)
+    assert run.exit_code == 0, run.report["fault"]
+    assert (run.report["result"], run.report["tick_hz"], run.report["missed_feedback"]) == ("ok", tick_hz, 0)
+    # Every drive's reported position settles on the last setpoint (home) within its target window.
+    _, q = run.setpoints()
+    final = [run.of(f"DriveFeedback{j}")[-1][1][f"DF{j}_ActualPos"] for j in range(1, 7)]
+    np.testing.assert_allclose(final, q[-1], atol=1e-4)

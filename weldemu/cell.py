@@ -18,6 +18,7 @@ from collections.abc import Sequence
 from canbus.bus import DEFAULT_CHANNELS, bus_from_args, open_bus
 from canbus.codec import CellCodec
 from canbus.io import FrameRecorder
+from canbus.nodes.drive import DriveConfig
 from canbus.nodes.faults import parse_faults
 from canbus.nodes.runner import LockstepRunner, build_nodes
 from canbus.nodes.wps import WpsConfig
@@ -71,8 +72,10 @@ class Cell:
         if self.node_bus is not None:
             wps = dataclasses.replace(WpsConfig(), preflow_s=program.arc.preflow_s,
                                       burnback_s=program.arc.burnback_s, postflow_s=program.arc.postflow_s)
-            runner = LockstepRunner(self.node_bus, build_nodes(self.codec, faults=self._faults, wps_config=wps,
-                                                               initial_positions_rad=plan.q_home_rad))
+            # The drives' control cycle is the SYNC period (CiA 301 object 0x1006, which a master sets).
+            drive = DriveConfig(cycle_s=program.motion.tick_s)
+            runner = LockstepRunner(self.node_bus, build_nodes(self.codec, faults=self._faults, drive_config=drive,
+                                                               wps_config=wps, initial_positions_rad=plan.q_home_rad))
         # External nodes run on the wall clock: their heartbeats are aged on it too.
         node_clock = time.monotonic if (self.no_nodes and lockstep) else None
         ctrl = Controller(plan, self.bus, clock, codec=self.codec, nodes=runner, recorder=self.recorder,

@@ -48,6 +48,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--status-period-ms", type=float, default=None, metavar="MS",
                         help=f"power-source WpsStatus period between changes "
                              f"(default {WpsConfig.status_period_s * 1e3:g})")
+    parser.add_argument("--cycle-ms", type=float, default=None, metavar="MS",
+                        help="drive control cycle: the controller's SYNC period, 1000/tick_hz "
+                             f"(default {DriveConfig.cycle_s * 1e3:g}; CiA 301 object 0x1006)")
     parser.add_argument("--initial-deg", default=None, metavar="Q1,...,Q6",
                         help="joint positions of the drives at power-up, degrees (default all 0)")
     parser.add_argument("--poll-ms", type=float, default=DEFAULT_POLL_PERIOD_S * 1e3, metavar="MS",
@@ -84,8 +87,8 @@ def main(args: argparse.Namespace) -> int:
     names = parse_only(args.only)
     faults = parse_faults(args.inject)
     drive_config = DriveConfig(seed=args.seed)
-    for flag, attr in (("setpoint-timeout-ms", "setpoint_timeout_s"), ("sync-timeout-ms", "sync_timeout_s"),
-                       ("heartbeat-timeout-ms", "heartbeat_timeout_s")):
+    for flag, attr in (("cycle-ms", "cycle_s"), ("setpoint-timeout-ms", "setpoint_timeout_s"),
+                       ("sync-timeout-ms", "sync_timeout_s"), ("heartbeat-timeout-ms", "heartbeat_timeout_s")):
         value = _positive_ms(flag, getattr(args, flag.replace("-", "_")))
         if value is not None:
             drive_config = dataclasses.replace(drive_config, **{attr: value})
