@@ -208,7 +208,9 @@ def test_drives_model_the_controllers_sync_period(tmp_path, tick_hz):
     # The in-process drives step their servo model by one SYNC period (1/tick_hz), not by a fixed
     # 1 ms: at 250 Hz with a 1 ms model the axes fell behind in the move to the 380 mm line's start
     # (four setpoints' worth of motion asked in one modelled millisecond, clamped by the speed limit)
-    # and the run aborted with a following error at tick 70.
+    # and the run aborted with a following error at tick 70. 4000 Hz, the other end of the allowed
+    # range, passed with the 1 ms model too (there it over-reaches per millisecond and still lands on
+    # each setpoint): it checks the range end, not the bug.
     text = (Path(__file__).parent.parent / "examples" / "line_380mm.toml").read_text()
     assert "tick_hz = 1000" in text and "travel_speed_mm_s = 7.0" in text
     program = tmp_path / "line_380mm.toml"

@@ -180,13 +180,14 @@ class NodeStats:
 
 
 class _ServedBus:
-    """The node process's bus as its ``LockstepRunner`` sees it.
+    """The node process's bus as its own ``LockstepRunner`` (``self.runner``) sees it.
 
     ``wait`` blocks for the next frame (at most the poll period) and holds
     it for the step's first ``recv``; frames are counted per receiving node
-    and per sender; a send that fails (ENOBUFS on a full tx queue) is counted
-    and dropped, as a node's CAN controller would drop it, and the others go
-    on; sent frames go to the optional ``can.Logger``.
+    (the runner's routing) and per sender; a send that fails (ENOBUFS on a
+    full tx queue) is counted and dropped, as a node's CAN controller would
+    drop it, and the others go on; sent frames go to the optional
+    ``can.Logger``.
     """
 
     def __init__(self, bus: can.BusABC, nodes: Sequence[CanNode], logger: can.Logger | None) -> None:
@@ -198,7 +199,7 @@ class _ServedBus:
         # Every frame a node sends is a DBC message with that node as its one sender.
         self._sender_stats = {m.frame_id: by_dbc_name[sender] for m in nodes[0].codec.db.messages
                               for sender in m.senders if sender in by_dbc_name}
-        self.receivers: Callable[[can.Message], Sequence[CanNode]] = lambda msg: ()
+        self.runner = LockstepRunner(self, nodes)
 
     def wait(self, timeout_s: float) -> None:
         self._held = self._bus.recv(timeout=timeout_s)
@@ -208,7 +209,7 @@ class _ServedBus:
         if msg is None:
             msg = self._bus.recv(timeout=timeout)
         if msg is not None:
-            for node in self.receivers(msg):
+            for node in self.runner.receivers(msg):
                 self.stats[node.name].received += 1
         return msg
 
@@ -243,14 +244,12 @@ def serve_on_bus(nodes: Sequence[CanNode], bus: can.BusABC, stop: threading.Even
     """
     logger = can.Logger(log_path) if log_path else None
     served = _ServedBus(bus, nodes, logger)
-    runner = LockstepRunner(served, nodes)
-    served.receivers = runner.receivers
     t0 = time.monotonic()
     try:
         while not stop.is_set():
             served.wait(poll_period_s)
             now_s = time.monotonic() - t0
-            runner.step(now_s)
+            served.runner.step(now_s)
             if duration_s is not None and now_s >= duration_s:
                 break
     finally:
