@@ -1,6 +1,7 @@
 """Fault-spec grammar, node selection, the real-bus node server and the ``weldemu nodes`` command."""
 from __future__ import annotations
 
+import logging
 import threading
 
 import can
@@ -100,7 +101,7 @@ def test_union_filters_are_every_nodes_ids_once():
 def _serve_in_thread(nodes, bus):
     stop = threading.Event()
     result = {}
-    thread = threading.Thread(target=lambda: result.update(stats=serve_on_bus(nodes, bus, stop)))
+    thread = threading.Thread(target=lambda: result.update(served=serve_on_bus(nodes, bus, stop)))
     thread.start()
     return stop, thread, result
 
@@ -141,7 +142,8 @@ def test_node_server_answers_sync_and_counts_per_node():
     while (msg := controller.recv(timeout=0)) is not None:     # what was sent before the server stopped
         received.append(msg)
     controller.shutdown()
-    stats = result["stats"]
+    assert result["served"].bus_error is None
+    stats = result["served"].stats
     drive_ids = {ids.heartbeat_id(2), ids.drive_feedback_id(1), CODEC.frame_id("EMCY_Drive1")}
     wps_ids = {ids.heartbeat_id(ids.WPS_NODE_ID), CODEC.frame_id("WpsStatus"), CODEC.frame_id("EMCY_Wps")}
     assert stats["drive1"].sent == sum(m.arbitration_id in drive_ids for m in received) > 0
@@ -181,7 +183,29 @@ def test_node_server_counts_a_failed_send_and_goes_on():
     # the boot-up heartbeat was lost; the next heartbeat (state PRE_OPERATIONAL) got through
     assert failures and failures[0].data[0] == 0
     assert seen is not None and seen.arbitration_id == ids.heartbeat_id(2) and seen.data[0] == 0x7F
-    assert result["stats"]["drive1"].send_errors == 1 and result["stats"]["drive1"].sent >= 1
+    stats = result["served"].stats
+    assert stats["drive1"].send_errors == 1 and stats["drive1"].sent >= 1
+
+
+def test_node_server_ends_on_a_failed_receive_and_returns_the_error():
+    # The interface going down (here: the bus closed under the server) ends serving with the error
+    # and the counts so far, instead of an exception out of the loop.
+    channel = "nodes-recv-error-test"
+    controller = open_bus("virtual", channel)
+    nodes = build_nodes(CODEC, ("drive1",))
+    bus = open_bus("virtual", channel, can_filters=union_filters(nodes))
+    stop, thread, result = _serve_in_thread(nodes, bus)
+    try:
+        assert controller.recv(timeout=5) is not None      # serving: the boot-up heartbeat
+        bus.shutdown()
+        thread.join(timeout=5)
+        assert not thread.is_alive()
+    finally:
+        stop.set()
+        controller.shutdown()
+    served = result["served"]
+    assert "closed bus" in served.bus_error
+    assert served.stats["drive1"].sent >= 1
 
 
 def test_cli_bad_inject_is_one_line_exit_2(capsys):
@@ -197,3 +221,27 @@ def test_cli_runs_for_a_duration_and_logs(tmp_path, capsys):
                      "--duration", "0.25", "--log", str(log)]) == 0
     frames = list(can.LogReader(str(log)))
     assert frames and frames[0].arbitration_id == ids.heartbeat_id(2) and frames[0].data[0] == 0
+
+
+def test_cli_nodes_bus_lost_is_one_line_exit_1(monkeypatch, caplog):
+    # `weldemu nodes` whose bus fails under it (interface down) stops with its statistics, one error
+    # line and exit status 1, not a traceback.
+    import weldemu.commands.nodes as nodes_command
+
+    caplog.set_level(logging.INFO)
+    opened = []
+
+    def bus_closed_soon(args, **kwargs):
+        bus = open_bus("virtual", "cli-nodes-bus-lost", **kwargs)
+        opened.append(threading.Timer(0.3, bus.shutdown))
+        opened[-1].start()
+        return bus
+
+    monkeypatch.setattr(nodes_command, "bus_from_args", bus_closed_soon)
+    assert cli_main(["nodes", "--interface", "virtual", "--channel", "cli-nodes-bus-lost", "--only", "drive1",
+                     "--duration", "30"]) == 1
+    opened[0].join()
+    lines = [record.getMessage() for record in caplog.records]
+    assert lines[-1] == "bus error, stopped: Cannot operate on a closed bus"
+    assert caplog.records[-1].levelname == "ERROR" and caplog.records[-1].exc_info is None
+    assert any(line.startswith("drive1: received") for line in lines)

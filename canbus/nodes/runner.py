@@ -19,8 +19,9 @@
   (seconds since start, ``time.monotonic``): the same routing by the nodes'
   filters and the same drive bank as in-process. Received SYNCs therefore
   step the drives; the wall clock drives heartbeats and watchdogs. ``stop``
-  (a ``threading.Event``, set by the signal handlers) ends the loop; the bus
-  is shut down on the way out.
+  (a ``threading.Event``, set by the signal handlers) ends the loop, as does
+  a bus that fails to receive (interface down: the error is returned, not
+  raised, with the statistics so far); the bus is shut down on the way out.
 """
 from __future__ import annotations
 
@@ -232,28 +233,43 @@ def union_filters(nodes: Sequence[CanNode]) -> list[dict]:
     return [filters[frame_id] for frame_id in sorted(filters)]
 
 
+@dataclass
+class ServeResult:
+    """How a node server ended: per-node statistics, and the bus error that ended it (``None``: stopped)."""
+
+    stats: dict[str, NodeStats]
+    bus_error: str | None = None
+
+
 def serve_on_bus(nodes: Sequence[CanNode], bus: can.BusABC, stop: threading.Event, log_path: str | None = None,
-                 poll_period_s: float = DEFAULT_POLL_PERIOD_S, duration_s: float | None = None) -> dict[str, NodeStats]:
+                 poll_period_s: float = DEFAULT_POLL_PERIOD_S, duration_s: float | None = None) -> ServeResult:
     """Serve ``nodes`` on ``bus`` with the wall clock until ``stop`` is set (or ``duration_s`` passed).
 
     ``bus`` should admit ``union_filters(nodes)`` (frames of other ids are
     delivered to no node). ``log_path`` records every frame the nodes send
     with ``can.Logger`` (format from the suffix: ``.log`` candump, ``.asc``,
-    ``.blf`` ...). The bus is shut down and the log flushed and closed on
-    return, also when a node raises. Returns the per-node statistics.
+    ``.blf`` ...). A receive that fails (``can.CanError``: the interface
+    went down, the bus was closed) ends the loop and is returned. The bus is
+    shut down and the log flushed and closed on return, also when a node
+    raises.
     """
     logger = can.Logger(log_path) if log_path else None
     served = _ServedBus(bus, nodes, logger)
     t0 = time.monotonic()
+    bus_error = None
     try:
         while not stop.is_set():
-            served.wait(poll_period_s)
-            now_s = time.monotonic() - t0
-            served.runner.step(now_s)
+            try:      # sends that fail are counted by ``served``: an error here is a receive's
+                served.wait(poll_period_s)
+                now_s = time.monotonic() - t0
+                served.runner.step(now_s)
+            except can.CanError as exc:
+                bus_error = str(exc)
+                break
             if duration_s is not None and now_s >= duration_s:
                 break
     finally:
         bus.shutdown()
         if logger is not None:
             logger.stop()
-    return served.stats
+    return ServeResult(served.stats, bus_error)

@@ -113,16 +113,18 @@ def main(args: argparse.Namespace) -> int:
     try:
         logging.info("running %s%s", ", ".join(names),
                      f" with {', '.join(str(f) for f in faults)}" if faults else "")
-        stats = serve_on_bus(nodes, bus_from_args(args, can_filters=union_filters(nodes)), stop,
+        result = serve_on_bus(nodes, bus_from_args(args, can_filters=union_filters(nodes)), stop,
                              log_path=args.log, poll_period_s=poll_period_s, duration_s=args.duration)
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     for node in nodes:
-        s = stats[node.name]
+        s = result.stats[node.name]
         rejected = ", ".join(f"{reason.value} {count}" for reason, count in sorted(
             node.rejected.items(), key=lambda item: item[0].value)) or "none"
         logging.info("%s: received %d, sent %d, send errors %d, rejected: %s",
                      node.name, s.received, s.sent, s.send_errors, rejected)
+    if result.bus_error is not None:
+        logging.error("bus error, stopped: %s", result.bus_error)
     logging.shutdown()
-    return 0
+    return 0 if result.bus_error is None else 1
