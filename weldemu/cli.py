@@ -1,10 +1,16 @@
-"""The ``weldemu`` command: discovers subcommands in ``weldemu.commands``."""
+"""The ``weldemu`` command: discovers subcommands in ``weldemu.commands``.
+
+Only the command being run is imported (``weldemu nodes`` and ``weldemu
+console`` then start without numpy/scipy's kinematics and pattern stack);
+``weldemu --help`` and an unknown command import them all, to list them.
+"""
 from __future__ import annotations
 
 import argparse
 import importlib
 import pkgutil
 import sys
+from collections.abc import Sequence
 
 from weldemu import commands
 from weldemu.errors import UserError
@@ -19,19 +25,34 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_BAD_INPUT, f"weldemu: error: {message}\n")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="weldemu", description=__doc__)
+def command_names() -> list[str]:
+    """The subcommands, as typed (``weldemu <name>``), without importing them."""
+    return sorted(info.name.replace("_", "-") for info in pkgutil.iter_modules(commands.__path__))
+
+
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The parser of every subcommand, or of subcommand ``only`` alone (imports just that module)."""
+    parser = _Parser(prog="weldemu", description=__doc__.split("\n", 1)[0])
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    for info in sorted(pkgutil.iter_modules(commands.__path__), key=lambda m: m.name):
-        module = importlib.import_module(f"{commands.__name__}.{info.name}")
-        cmd = sub.add_parser(info.name.replace("_", "-"), help=module.HELP, description=module.HELP)
+    for name in command_names() if only is None else [only]:
+        module = importlib.import_module(f"{commands.__name__}.{name.replace('-', '_')}")
+        cmd = sub.add_parser(name, help=module.HELP, description=module.HELP)
         module.configure(cmd)
         cmd.set_defaults(_main=module.main)
     return parser
 
 
+def _command_in(argv: Sequence[str]) -> str | None:
+    """The known subcommand ``argv`` runs (its first word), or ``None`` (help, or not a command)."""
+    first = next((arg for arg in argv if not arg.startswith("-")), None)
+    if first is None or argv[0] != first:     # an option before the command: leave it to argparse
+        return None
+    return first if first in command_names() else None
+
+
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else argv
+    args = build_parser(_command_in(argv)).parse_args(argv)
     try:
         return int(args._main(args))
     except UserError as exc:
