@@ -303,6 +303,10 @@ class CellCodec:
         """Whether message ``name`` carries an E2E CRC field."""
         return self._by_name[name].crc_slice is not None
 
+    def crc_field(self, name: str) -> slice | None:
+        """The payload bytes of message ``name``'s E2E CRC field (``None``: it has none)."""
+        return self._by_name[name].crc_slice
+
     # -- E2E ------------------------------------------------------------
     @staticmethod
     def _crc_over(frame_id: int, data: bytes, crc_slice: slice) -> int:

@@ -28,9 +28,14 @@ def crc16_ccitt_false(data: bytes, value: int = CRC_INIT) -> int:
     return binascii.crc_hqx(data, value)
 
 
+def data_id_crc(data_id: int) -> int:
+    """The E2E CRC after the data id alone (2 bytes, little-endian): where ``covered`` continues."""
+    return binascii.crc_hqx(data_id.to_bytes(2, "little"), CRC_INIT)
+
+
 def frame_crc(data_id: int, covered: bytes) -> int:
     """The E2E CRC: over ``data_id`` (2 bytes, little-endian), then ``covered``."""
-    return binascii.crc_hqx(covered, binascii.crc_hqx(data_id.to_bytes(2, "little"), CRC_INIT))
+    return binascii.crc_hqx(covered, data_id_crc(data_id))
 
 
 def next_counter(counter: int) -> int:

@@ -35,6 +35,14 @@ from cantools.database.conversion import IdentityConversion, LinearConversion, N
 # cantools' strict range check allows this many scale steps of slack.
 _RANGE_SLACK_STEPS = 1e-6
 
+
+def accepted_range(signal) -> tuple[float, float]:
+    """The values cantools' strict range check accepts for ``signal``: its DBC range widened by
+    ``_RANGE_SLACK_STEPS`` of its scale (unbounded where the DBC gives no limit)."""
+    slack = abs(signal.conversion.scale) * _RANGE_SLACK_STEPS
+    return (-float("inf") if signal.minimum is None else signal.minimum - slack,
+            float("inf") if signal.maximum is None else signal.maximum + slack)
+
 _STRUCT_CODES = {1: "B", 2: "H", 4: "I", 8: "Q"}       # unsigned little-endian items by byte size
 _SIGNED_CODES = {1: "b", 2: "h", 4: "i", 8: "q"}
 
@@ -126,9 +134,7 @@ class LinearPacker:
         for k, name in enumerate(signal_names):
             signal = message.get_signal_by_name(name)
             conversion = signal.conversion
-            slack = abs(conversion.scale) * _RANGE_SLACK_STEPS
-            namespace[f"lo{k}"] = -float("inf") if signal.minimum is None else signal.minimum - slack
-            namespace[f"hi{k}"] = float("inf") if signal.maximum is None else signal.maximum + slack
+            namespace[f"lo{k}"], namespace[f"hi{k}"] = accepted_range(signal)
             ranges.append((namespace[f"lo{k}"], namespace[f"hi{k}"]))
             lines.append(f"    if not lo{k} <= v{k} <= hi{k}: _out_of_range({name!r}, v{k}, lo{k}, hi{k})")
             if type(conversion) is LinearConversion:
@@ -256,9 +262,7 @@ class TupleUnpacker:
                 namespace[f"c{k}"] = frozenset(signal.choices)
                 lines.append(f"    if v{k} not in c{k}: return None")
             else:
-                slack = abs(signal.conversion.scale) * _RANGE_SLACK_STEPS
-                namespace[f"lo{k}"] = -float("inf") if signal.minimum is None else signal.minimum - slack
-                namespace[f"hi{k}"] = float("inf") if signal.maximum is None else signal.maximum + slack
+                namespace[f"lo{k}"], namespace[f"hi{k}"] = accepted_range(signal)
                 lines.append(f"    if not lo{k} <= v{k} <= hi{k}: return None")
             local[signal.name] = f"v{k}"
         try:
@@ -294,9 +298,7 @@ class SignalPacker:
         for signal in message.signals:
             if signal.byte_order != "little_endian" or signal.is_float:
                 raise ValueError(f"{message.name}.{signal.name}: only little-endian integer signals")
-            slack = abs(signal.conversion.scale) * _RANGE_SLACK_STEPS
-            low = -float("inf") if signal.minimum is None else signal.minimum - slack
-            high = float("inf") if signal.maximum is None else signal.maximum + slack
+            low, high = accepted_range(signal)
             names = {str(v): k for k, v in signal.choices.items()} if signal.choices else {}
             raw_low, raw_high = ((-(1 << (signal.length - 1)), (1 << (signal.length - 1)) - 1) if signal.is_signed
                                  else (0, (1 << signal.length) - 1))

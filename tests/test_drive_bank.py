@@ -11,15 +11,17 @@ each hand-over are compared.
 """
 from __future__ import annotations
 
+import collections
 import itertools
 import math
 import random
+import struct
 import sys
 
 import pytest
 
 from canbus.bus import open_bus
-from canbus.codec import CellCodec
+from canbus.codec import CellCodec, CellFrame, FrameRejected
 from canbus.nodes import bank as bank_module
 from canbus.nodes.cia402 import OPERATION_ENABLED
 from canbus.nodes.drive import DriveConfig
@@ -346,3 +348,61 @@ def test_bank_is_not_used_where_it_does_not_apply():
         assert LockstepRunner(unfiltered, build_nodes(CODEC), filtered=False).bank is None
     finally:
         unfiltered.shutdown()
+
+
+def _setpoints_payload(rng: random.Random, counter: int) -> bytes:
+    """A JointSetpoints payload with the right CRC, positions up to just past the field's range (the
+    DBC's ±12.566371 rad is raw ±12,566,371), random control bits, pad byte and counter."""
+    limit = 12_566_371
+    def raw() -> int:
+        if rng.random() < 0.9:
+            return rng.randint(-limit, limit)
+        return rng.choice((rng.randint(-limit - 2, -limit + 2), rng.randint(limit - 2, limit + 2),
+                           rng.randint(-2**31, 2**31 - 1)))
+    raws = [raw() for _ in range(6)]
+    ctrl_word = rng.getrandbits(32)                  # SP_Ctrl1..6 in bits 0..29, two spare bits
+    body = struct.pack("<6iIBB", *raws, ctrl_word, counter % 256, rng.getrandbits(8))
+    return body + CODEC.crc_of("JointSetpoints", body + b"\0\0").to_bytes(2, "little")
+
+
+def test_the_core_decodes_setpoints_as_the_codec_does():
+    # setpoints_payload against the codec's path (decode_joint_setpoints, then setpoints): the same
+    # verdict on every payload and the same drive state after it; valid frames, positions at and
+    # beyond the range, corrupted bytes (CRC), wrong lengths, and alive counters out of step.
+    drives = [n for n in build_nodes(CODEC) if n.name.startswith("drive")]
+    cores = [bank_module.DriveBank(drives).core for _ in range(2)]
+    for core in cores:
+        for j in range(6):
+            core.load(j, (0.1 * j, 0.0, 0.0, 0.1 * j, 0.1 * j, 0, 0, False))
+    rng = random.Random(4)
+    last = 0            # the counter of the last frame the drives took
+    verdicts = collections.Counter()
+    for _ in range(4000):
+        counter = last + rng.choice((1, 1, 1, 2, 3, 0))
+        data = bytearray(_setpoints_payload(rng, counter))
+        kind = rng.random()
+        if kind < 0.1:
+            data[rng.randrange(32)] ^= 1 << rng.randrange(8)
+        elif kind < 0.15:
+            data = data[:rng.choice((0, 31))] if rng.random() < 0.5 else data + b"\0"
+        taken = cores[0].setpoints_payload(bytes(data))
+        try:
+            decoded = CODEC.decode_joint_setpoints(CellFrame.fd(CODEC.frame_id("JointSetpoints"), data, 0.0))
+        except FrameRejected as exc:
+            verdicts[exc.rejection.reason.name] += 1
+            assert not taken
+        else:
+            assert taken == cores[1].setpoints(decoded.counter, decoded.positions_rad, decoded.ctrl)
+            verdicts["taken" if taken else "counter"] += 1
+            last = counter if taken else last
+        assert [cores[0].state(j) for j in range(6)] == [cores[1].state(j) for j in range(6)]
+    # every verdict was met often
+    assert min(verdicts[name] for name in ("taken", "counter", "CRC", "LENGTH", "DECODE")) > 50, verdicts
+
+
+def test_the_cells_dbc_setpoints_are_decoded_by_the_core():
+    bus = open_bus("virtual", "drive-bank-payload")
+    try:
+        assert LockstepRunner(bus, build_nodes(CODEC)).bank.decodes_setpoints
+    finally:
+        bus.shutdown()

@@ -16,6 +16,15 @@
  * built with -O2 -ffp-contract=off -fno-fast-math (no fused multiply-add);
  * Python's round() is nearbyint in the default rounding mode (half to even).
  * tests/test_drive_bank.py compares it with DriveNode frame by frame.
+ *
+ * setpoints_payload() takes the JointSetpoints payload itself: length, E2E
+ * CRC (CRC-16/CCITT-FALSE, continued from the frame id's CRC as
+ * canbus.crc.frame_crc does with binascii.crc_hqx), every signal decoded as
+ * cantools does (raw * scale + offset) and range-checked as
+ * canbus.packer.TupleUnpacker does; any doubt and it returns False without
+ * a change, and the caller takes the codec's path, which names the reason.
+ * tests/test_drive_bank.py checks it against that path on valid, corrupted
+ * and out-of-range payloads.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -43,9 +52,27 @@ typedef struct {
     double pending_target_rad;
 } Drive;
 
+#define MAX_SIGNALS 32
+#define MAX_PAYLOAD 64
+
+/* A little-endian integer signal of JointSetpoints (cantools start bit = its LSB). */
+typedef struct {
+    int start, length, is_signed, scaled;   /* scaled: raw * scale + offset; else the raw integer */
+    double scale, offset, lo, hi;           /* lo..hi: the DBC range with cantools' slack */
+} Field;
+
 typedef struct {
     PyObject_HEAD
     int count;
+    /* JointSetpoints layout (layout_setpoints), for setpoints_payload */
+    int sp_ready;
+    Py_ssize_t sp_length;
+    Py_ssize_t sp_crc_start, sp_crc_stop;  /* the CRC field's bytes */
+    unsigned sp_crc_seed;                  /* the CRC after the frame id's two bytes */
+    int sp_fields;
+    Field sp_field[MAX_SIGNALS];           /* every signal of the message */
+    int sp_joints;
+    int sp_position[MAX_DRIVES], sp_ctrl[MAX_DRIVES], sp_counter;   /* indices into sp_field */
     /* DriveConfig and ServoLimits (shared by the banked drives) */
     double cycle_s, velocity_max, acceleration_max, position_gain, feedforward;
     double position_min, position_max, fe_window, target_window, jump_max;
@@ -204,8 +231,31 @@ static PyObject *DriveBank_state(DriveBank *self, PyObject *args)
                          d->fault_reset_level ? Py_True : Py_False, pending);
 }
 
-/* setpoints(counter, positions, ctrls) -> bool: DriveNode._on_setpoints for every drive, or False
- * (nothing changed) when a drive's alive counter would not accept the frame as an advance of 1..2. */
+/* DriveNode._on_setpoints for every drive, from the values of the joints by JointSetpoints index; 0
+ * (nothing changed) when a drive's alive counter would not accept the frame as an advance of 1..2 or
+ * its control bits are outside SP_Ctrl<n>. */
+static int apply_setpoints(DriveBank *self, long counter, const double *target_by_index, const long *ctrl_by_index)
+{
+    for (int j = 0; j < self->count; j++) {
+        int index = self->drive[j].index;
+        int delta = (int)((counter - self->drive[j].sp_last) & 0xFF);
+        if (delta < 1 || delta > 2 || ctrl_by_index[index] < 0 || ctrl_by_index[index] >= CTRL_VALUES) {
+            return 0;
+        }
+    }
+    for (int j = 0; j < self->count; j++) {
+        Drive *d = &self->drive[j];
+        d->sp_lost += ((counter - d->sp_last) & 0xFF) - 1;
+        d->sp_last = (int)counter;
+        d->pending = 1;
+        d->pending_counter = (int)counter;
+        d->pending_target_rad = target_by_index[d->index];
+        d->pending_ctrl = (int)ctrl_by_index[d->index];
+    }
+    return 1;
+}
+
+/* setpoints(counter, positions, ctrls) -> bool: apply_setpoints with the values of every joint. */
 static PyObject *DriveBank_setpoints(DriveBank *self, PyObject *const *args, Py_ssize_t nargs)
 {
     if (nargs != 3) {
@@ -221,38 +271,179 @@ static PyObject *DriveBank_setpoints(DriveBank *self, PyObject *const *args, Py_
         PyErr_SetString(PyExc_TypeError, "setpoints: positions and ctrls must be tuples of every joint");
         return NULL;
     }
-    double target[MAX_DRIVES];
-    int ctrl[MAX_DRIVES];
+    double target[MAX_DRIVES] = {0.0};
+    long ctrl[MAX_DRIVES] = {0};
     for (int j = 0; j < self->count; j++) {
         int index = self->drive[j].index;
         if (index >= PyTuple_GET_SIZE(positions) || index >= PyTuple_GET_SIZE(ctrls)) {
             PyErr_SetString(PyExc_IndexError, "setpoints: a banked joint has no position or control bits");
             return NULL;
         }
-        int delta = (int)((counter - self->drive[j].sp_last) & 0xFF);
-        if (delta < 1 || delta > 2) {
-            Py_RETURN_FALSE;
-        }
-        target[j] = PyFloat_AsDouble(PyTuple_GET_ITEM(positions, index));
-        long value = PyLong_AsLong(PyTuple_GET_ITEM(ctrls, index));
+        target[index] = PyFloat_AsDouble(PyTuple_GET_ITEM(positions, index));
+        ctrl[index] = PyLong_AsLong(PyTuple_GET_ITEM(ctrls, index));
         if (PyErr_Occurred()) {
             return NULL;
         }
-        if (value < 0 || value >= CTRL_VALUES) {
-            Py_RETURN_FALSE;
+    }
+    return PyBool_FromLong(apply_setpoints(self, counter, target, ctrl));
+}
+
+static unsigned short crc_table[256];
+
+/* binascii.crc_hqx's table: CRC-CCITT, polynomial 0x1021, no reflection. */
+static void make_crc_table(void)
+{
+    for (unsigned i = 0; i < 256; i++) {
+        unsigned crc = i << 8;
+        for (int bit = 0; bit < 8; bit++) {
+            crc = (crc & 0x8000) ? ((crc << 1) ^ 0x1021) : (crc << 1);
         }
-        ctrl[j] = (int)value;
+        crc_table[i] = (unsigned short)(crc & 0xFFFF);
+    }
+}
+
+static unsigned crc_hqx(const unsigned char *data, Py_ssize_t length, unsigned crc)
+{
+    for (Py_ssize_t i = 0; i < length; i++) {
+        crc = ((crc << 8) & 0xFF00) ^ crc_table[((crc >> 8) ^ data[i]) & 0xFF];
+    }
+    return crc;
+}
+
+/* The raw integer of a field of at most 32 bits (two's complement when signed). */
+static int64_t field_raw(const unsigned char *data, const Field *f)
+{
+    int first = f->start / 8, last = (f->start + f->length - 1) / 8;
+    uint64_t word = 0;
+    for (int i = last; i >= first; i--) {
+        word = (word << 8) | data[i];
+    }
+    uint64_t raw = (word >> (f->start % 8)) & ((UINT64_C(1) << f->length) - 1);
+    if (f->is_signed && (raw >> (f->length - 1))) {
+        return (int64_t)raw - ((int64_t)1 << f->length);
+    }
+    return (int64_t)raw;
+}
+
+static int parse_field(PyObject *item, Field *f, Py_ssize_t length)
+{
+    if (!PyArg_ParseTuple(item, "iiipdddd;field: (start, length, signed, scaled, scale, offset, lo, hi)",
+                          &f->start, &f->length, &f->is_signed, &f->scaled, &f->scale, &f->offset, &f->lo, &f->hi)) {
+        return -1;
+    }
+    if (f->length < 1 || f->length > 32 || f->start < 0 || f->start + f->length > 8 * length) {
+        PyErr_Format(PyExc_ValueError, "field at bit %d of %d bits: outside 1..32 bits of the payload",
+                     f->start, f->length);
+        return -1;
+    }
+    return 0;
+}
+
+static int parse_indices(PyObject *tuple, int *out, int count, int fields)
+{
+    for (int k = 0; k < count; k++) {
+        long index = PyLong_AsLong(PyTuple_GET_ITEM(tuple, k));
+        if (index == -1 && PyErr_Occurred()) {
+            return -1;
+        }
+        if (index < 0 || index >= fields) {
+            PyErr_Format(PyExc_ValueError, "signal index %ld outside 0..%d", index, fields - 1);
+            return -1;
+        }
+        out[k] = (int)index;
+    }
+    return 0;
+}
+
+/* layout_setpoints(length, crc_start, crc_stop, crc_seed, fields, positions, ctrls, counter): the
+ * JointSetpoints layout; fields: every signal as (start, length, signed, scaled, scale, offset, lo, hi);
+ * positions, ctrls: per joint the index of its SP_J<n> and SP_Ctrl<n> in fields; counter: SP_Counter's. */
+static PyObject *DriveBank_layout_setpoints(DriveBank *self, PyObject *args)
+{
+    Py_ssize_t length, crc_start, crc_stop;
+    unsigned int crc_seed;
+    int counter;
+    PyObject *fields, *positions, *ctrls;
+    if (!PyArg_ParseTuple(args, "nnnIO!O!O!i", &length, &crc_start, &crc_stop, &crc_seed, &PyTuple_Type, &fields,
+                          &PyTuple_Type, &positions, &PyTuple_Type, &ctrls, &counter)) {
+        return NULL;
+    }
+    Py_ssize_t n_fields = PyTuple_GET_SIZE(fields), joints = PyTuple_GET_SIZE(positions);
+    if (length < 1 || length > MAX_PAYLOAD || !(0 <= crc_start && crc_start <= crc_stop && crc_stop <= length)
+            || n_fields < 1 || n_fields > MAX_SIGNALS || joints < 1 || joints > MAX_DRIVES
+            || PyTuple_GET_SIZE(ctrls) != joints || counter < 0 || counter >= n_fields) {
+        PyErr_SetString(PyExc_ValueError, "layout_setpoints: inconsistent layout");
+        return NULL;
+    }
+    self->sp_ready = 0;
+    for (Py_ssize_t k = 0; k < n_fields; k++) {
+        if (parse_field(PyTuple_GET_ITEM(fields, k), &self->sp_field[k], length) < 0) {
+            return NULL;
+        }
+    }
+    self->sp_fields = (int)n_fields;
+    self->sp_joints = (int)joints;
+    if (parse_indices(positions, self->sp_position, (int)joints, (int)n_fields) < 0
+            || parse_indices(ctrls, self->sp_ctrl, (int)joints, (int)n_fields) < 0) {
+        return NULL;
     }
     for (int j = 0; j < self->count; j++) {
-        Drive *d = &self->drive[j];
-        d->sp_lost += ((counter - d->sp_last) & 0xFF) - 1;
-        d->sp_last = (int)counter;
-        d->pending = 1;
-        d->pending_counter = (int)counter;
-        d->pending_target_rad = target[j];
-        d->pending_ctrl = ctrl[j];
+        if (self->drive[j].index >= joints) {
+            PyErr_SetString(PyExc_ValueError, "layout_setpoints: a banked joint has no setpoint");
+            return NULL;
+        }
     }
-    Py_RETURN_TRUE;
+    self->sp_counter = counter;
+    self->sp_length = length;
+    self->sp_crc_start = crc_start;
+    self->sp_crc_stop = crc_stop;
+    self->sp_crc_seed = crc_seed & 0xFFFF;
+    self->sp_ready = 1;
+    Py_RETURN_NONE;
+}
+
+/* setpoints_payload(data) -> bool: setpoints() of a JointSetpoints payload that has the message's
+ * length and CRC and every signal within its range; False (nothing changed) otherwise. */
+static PyObject *DriveBank_setpoints_payload(DriveBank *self, PyObject *arg)
+{
+    if (!self->sp_ready) {
+        PyErr_SetString(PyExc_RuntimeError, "setpoints_payload: no layout_setpoints yet");
+        return NULL;
+    }
+    Py_buffer view;
+    if (PyObject_GetBuffer(arg, &view, PyBUF_SIMPLE) < 0) {
+        return NULL;
+    }
+    const unsigned char *data = view.buf;
+    int ok = view.len == self->sp_length;
+    if (ok) {
+        unsigned crc = crc_hqx(data, self->sp_crc_start, self->sp_crc_seed);
+        crc = crc_hqx(data + self->sp_crc_stop, self->sp_length - self->sp_crc_stop, crc);
+        unsigned carried = 0;
+        for (Py_ssize_t i = self->sp_crc_stop - 1; i >= self->sp_crc_start; i--) {
+            carried = (carried << 8) | data[i];
+        }
+        ok = carried == crc;
+    }
+    double value[MAX_SIGNALS];
+    int64_t raw[MAX_SIGNALS];
+    for (int k = 0; ok && k < self->sp_fields; k++) {
+        const Field *f = &self->sp_field[k];
+        raw[k] = field_raw(data, f);
+        value[k] = f->scaled ? (double)raw[k] * f->scale + f->offset : (double)raw[k];
+        ok = f->lo <= value[k] && value[k] <= f->hi;
+    }
+    PyBuffer_Release(&view);
+    if (!ok) {
+        Py_RETURN_FALSE;
+    }
+    double target[MAX_DRIVES];
+    long ctrl[MAX_DRIVES];
+    for (int j = 0; j < self->sp_joints; j++) {
+        target[j] = value[self->sp_position[j]];
+        ctrl[j] = (long)raw[self->sp_ctrl[j]];
+    }
+    return PyBool_FromLong(apply_setpoints(self, (long)raw[self->sp_counter], target, ctrl));
 }
 
 /* sync(counter) -> tuple of DriveFeedback payloads (bytes), or None (nothing changed) when a drive
@@ -345,6 +536,9 @@ static PyMethodDef DriveBank_methods[] = {
      "state(j) -> (p, v, a, target, target_prev, fe_count, sp_last, sp_lost, fault_reset_level, pending)"},
     {"setpoints", (PyCFunction)(void (*)(void))DriveBank_setpoints, METH_FASTCALL,
      "setpoints(counter, positions, ctrls) -> bool"},
+    {"layout_setpoints", (PyCFunction)DriveBank_layout_setpoints, METH_VARARGS,
+     "layout_setpoints(length, crc_start, crc_stop, crc_seed, fields, positions, ctrls, counter)"},
+    {"setpoints_payload", (PyCFunction)DriveBank_setpoints_payload, METH_O, "setpoints_payload(data) -> bool"},
     {"sync", (PyCFunction)DriveBank_sync, METH_O, "sync(counter) -> tuple of payloads, or None"},
     {NULL, NULL, 0, NULL},
 };
@@ -366,6 +560,7 @@ static struct PyModuleDef module = {
 
 PyMODINIT_FUNC PyInit__drive_bank(void)
 {
+    make_crc_table();
     if (PyType_Ready(&DriveBankType) < 0) {
         return NULL;
     }

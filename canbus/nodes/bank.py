@@ -32,13 +32,17 @@ from collections.abc import Sequence
 
 import can
 
+from cantools.database.conversion import IdentityConversion, LinearConversion
+
 from canbus import ids
 from canbus.codec import CellFrame, FrameRejected
+from canbus.crc import data_id_crc
 from canbus.ids import Ctrl, Status
 from canbus.nodes.base import CanNode
 from canbus.nodes.cia402 import OPERATION_ENABLED, STATE_BITS, Cia402Machine
 from canbus.nodes.drive import DriveNode
 from canbus.nodes.nmt import due_s
+from canbus.packer import accepted_range
 
 try:
     from canbus.nodes import _drive_bank
@@ -74,6 +78,11 @@ class DriveBank:
             keep,
             (pos_conv.scale, pos_conv.offset, pos_lo, pos_hi, fe_conv.scale, fe_conv.offset, fe_lo, fe_hi,
              sat_lo, sat_hi))
+        setpoints_layout = _setpoints_layout(codec)
+        if setpoints_layout is not None:
+            self.core.layout_setpoints(*setpoints_layout)
+        #: Whether the core takes JointSetpoints payloads itself (else the codec decodes them).
+        self.decodes_setpoints = setpoints_layout is not None
         self.drives = tuple(drives)
         self.codec = codec
         self.engaged = False
@@ -147,6 +156,11 @@ class DriveBank:
             return False
         try:
             if frame_id == self._sp_id:
+                if (self.decodes_setpoints and not (msg.is_extended_id or msg.is_error_frame or msg.is_remote_frame)
+                        and self.core.setpoints_payload(msg.data)):
+                    return True
+                # Not taken by the core (rejected, or an alive counter it does not accept): the codec
+                # decides, and names a rejection.
                 setpoints = self.codec.decode_joint_setpoints(msg)
                 if self.core.setpoints(setpoints.counter, setpoints.positions_rad, setpoints.ctrl):
                     return True
@@ -186,6 +200,36 @@ class DriveBank:
     def rearm_beats(self) -> None:
         """Re-read the drives' heartbeat schedules (after their ``poll`` ran)."""
         self._beats_s = min(d.nmt.beat_due_s for d in self.drives)
+
+
+def _setpoints_layout(codec) -> tuple | None:
+    """The core's ``layout_setpoints`` arguments for the DBC's JointSetpoints, or ``None`` when the
+    message is beyond it (no CRC, a value table, a non-linear conversion, a field over 32 bits, a joint's
+    signal missing): the codec then decodes every JointSetpoints."""
+    name = "JointSetpoints"
+    message, crc = codec.message(name), codec.crc_field(name)
+    if crc is None or message.is_multiplexed():
+        return None
+    fields = []
+    for signal in message.signals:
+        conversion = signal.conversion
+        if (signal.byte_order != "little_endian" or signal.is_float or signal.length > 32 or signal.choices
+                or type(conversion) not in (LinearConversion, IdentityConversion)):
+            return None
+        fields.append((signal.start, signal.length, signal.is_signed, type(conversion) is LinearConversion,
+                       conversion.scale, conversion.offset, *accepted_range(signal)))
+    index = {signal.name: k for k, signal in enumerate(message.signals)}
+    joints = range(1, ids.JOINT_COUNT + 1)
+    try:
+        positions = tuple(index[f"SP_J{j}"] for j in joints)
+        ctrls = tuple(index[f"SP_Ctrl{j}"] for j in joints)
+        counter = index["SP_Counter"]
+    except KeyError:
+        return None
+    if any(fields[k][3] for k in (*ctrls, counter)):     # control bits and counter are raw integers
+        return None
+    return (message.length, crc.start, crc.stop, data_id_crc(message.frame_id), tuple(fields), positions, ctrls,
+            counter)
 
 
 def _feedback_layout_is_the_cores(codec) -> bool:
