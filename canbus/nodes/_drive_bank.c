@@ -135,6 +135,23 @@ static uint64_t raw_field(double value, double offset, double scale, uint64_t ma
     return (uint64_t)(int64_t)nearbyint((value - offset) / scale) & mask;
 }
 
+/* The ints of tuple ``tuple`` (``count`` of them) into ``out``, each in 0..limit-1 (``what`` names them). */
+static int parse_indices(PyObject *tuple, int *out, int count, int limit, const char *what)
+{
+    for (int k = 0; k < count; k++) {
+        long index = PyLong_AsLong(PyTuple_GET_ITEM(tuple, k));
+        if (index == -1 && PyErr_Occurred()) {
+            return -1;
+        }
+        if (index < 0 || index >= limit) {
+            PyErr_Format(PyExc_ValueError, "DriveBank: %s %ld outside 0..%d", what, index, limit - 1);
+            return -1;
+        }
+        out[k] = (int)index;
+    }
+    return 0;
+}
+
 static int DriveBank_init(DriveBank *self, PyObject *args, PyObject *kwds)
 {
     static char *keywords[] = {"indices", "config", "keep_enabled", "feedback", NULL};
@@ -167,16 +184,12 @@ static int DriveBank_init(DriveBank *self, PyObject *args, PyObject *kwds)
         return -1;
     }
     memset(self->drive, 0, sizeof self->drive);
+    int index[MAX_DRIVES];
+    if (parse_indices(indices, index, self->count, MAX_DRIVES, "joint index") < 0) {
+        return -1;
+    }
     for (int j = 0; j < self->count; j++) {
-        long index = PyLong_AsLong(PyTuple_GET_ITEM(indices, j));
-        if (index == -1 && PyErr_Occurred()) {
-            return -1;
-        }
-        if (index < 0 || index >= MAX_DRIVES) {
-            PyErr_Format(PyExc_ValueError, "DriveBank: joint index %ld outside 0..%d", index, MAX_DRIVES - 1);
-            return -1;
-        }
-        self->drive[j].index = (int)index;
+        self->drive[j].index = index[j];
     }
     return 0;
 }
@@ -339,22 +352,6 @@ static int parse_field(PyObject *item, Field *f, Py_ssize_t length)
     return 0;
 }
 
-static int parse_indices(PyObject *tuple, int *out, int count, int fields)
-{
-    for (int k = 0; k < count; k++) {
-        long index = PyLong_AsLong(PyTuple_GET_ITEM(tuple, k));
-        if (index == -1 && PyErr_Occurred()) {
-            return -1;
-        }
-        if (index < 0 || index >= fields) {
-            PyErr_Format(PyExc_ValueError, "signal index %ld outside 0..%d", index, fields - 1);
-            return -1;
-        }
-        out[k] = (int)index;
-    }
-    return 0;
-}
-
 /* layout_setpoints(length, crc_start, crc_stop, crc_seed, fields, positions, ctrls, counter): the
  * JointSetpoints layout; fields: every signal as (start, length, signed, scaled, scale, offset, lo, hi);
  * positions, ctrls: per joint the index of its SP_J<n> and SP_Ctrl<n> in fields; counter: SP_Counter's. */
@@ -383,8 +380,8 @@ static PyObject *DriveBank_layout_setpoints(DriveBank *self, PyObject *args)
     }
     self->sp_fields = (int)n_fields;
     self->sp_joints = (int)joints;
-    if (parse_indices(positions, self->sp_position, (int)joints, (int)n_fields) < 0
-            || parse_indices(ctrls, self->sp_ctrl, (int)joints, (int)n_fields) < 0) {
+    if (parse_indices(positions, self->sp_position, (int)joints, (int)n_fields, "signal index") < 0
+            || parse_indices(ctrls, self->sp_ctrl, (int)joints, (int)n_fields, "signal index") < 0) {
         return NULL;
     }
     for (int j = 0; j < self->count; j++) {

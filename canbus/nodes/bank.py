@@ -23,6 +23,10 @@ leaves the rest to the Python drives, which stay the reference:
   banked drive's own heartbeat is due (``feedback_to_send``) and otherwise queues
   them to their drives and polls those, as a release does.
 
+The core reads the JointSetpoints payload itself (length, CRC, decode and
+range checks as the codec's; ``_setpoints_layout``) and leaves any frame it
+does not take to the codec, which names the rejection.
+
 Without the compiled core (no C compiler at install) ``for_nodes`` returns
 ``None`` and the Python drives do everything, with the same frames.
 """
@@ -31,7 +35,6 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import can
-
 from cantools.database.conversion import IdentityConversion, LinearConversion
 
 from canbus import ids
