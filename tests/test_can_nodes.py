@@ -92,10 +92,12 @@ def test_kernel_filter_lists_are_the_nodes_ids():
 
 def test_union_filters_are_every_nodes_ids_once():
     nodes = build_nodes(CODEC, ("drive1", "drive2", "wps"))
-    union = [f["can_id"] for f in union_filters(nodes)]
-    each = {f["can_id"] for node in nodes for f in receive_filters(dbc_node_name(node), CODEC.db)}
-    assert union == sorted(each)
-    assert 0x181 in union and 0x281 in union        # the WPS's ArcCommand, the drives' JointSetpoints
+    union = union_filters(nodes)
+    # The controller's messages (issue 4's table): NMT, SYNC, EMCY_Controller, ArcCommand (to the WPS),
+    # JointSetpoints (to the drives), Heartbeat_Controller; each once, as an exact standard id.
+    assert [f["can_id"] for f in union] == [0x000, 0x080, 0x081, 0x181, 0x281, 0x701]
+    assert all(f["can_mask"] == 0x7FF and not f["extended"] for f in union)
+    assert 0x181 not in [f["can_id"] for f in union_filters(nodes[:2])]    # drives only: no ArcCommand
 
 
 def _serve_in_thread(nodes, bus):

@@ -43,11 +43,9 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
 
 
 def _command_in(argv: Sequence[str]) -> str | None:
-    """The known subcommand ``argv`` runs (its first word), or ``None`` (help, or not a command)."""
-    first = next((arg for arg in argv if not arg.startswith("-")), None)
-    if first is None or argv[0] != first:     # an option before the command: leave it to argparse
-        return None
-    return first if first in command_names() else None
+    """The subcommand ``argv`` starts with, or ``None`` (none, an option first, or not a command):
+    argparse then sees every command, to print help or name the error."""
+    return argv[0] if argv and argv[0] in command_names() else None
 
 
 def main(argv: list[str] | None = None) -> int:
