@@ -2,11 +2,13 @@
 
 * firmware_py/kinematics/_nearest_core.c: the per-tick IK search (reference: nearest.py);
 * canbus/nodes/_drive_bank.c: the emulated drives' steady state in lockstep (reference:
-  canbus/nodes/drive.py and servo.py, through canbus/nodes/bank.py).
+  canbus/nodes/drive.py and servo.py, through canbus/nodes/bank.py);
+* canbus/_payload.c: the codec's receive checks and decode of the tick's frames (reference:
+  canbus.packer.PythonPayloadDecoder); canbus/_payload.h is shared with the drive bank.
 
 Optional: where they cannot be compiled (no C compiler, not CPython) pip prints a warning and
 the pure-Python references are used, which give the same bits, slower. The test suite imports
-both directly, so CI fails if they are not built.
+them directly, so CI fails if they are not built.
 """
 import sys
 
@@ -22,7 +24,10 @@ if sys.implementation.name == "cpython":
                                  sources=["firmware_py/kinematics/_nearest_core.c"],
                                  extra_compile_args=BIT_EXACT_FLAGS, libraries=["m"], optional=True))
     ext_modules.append(Extension("canbus.nodes._drive_bank", sources=["canbus/nodes/_drive_bank.c"],
-                                 extra_compile_args=BIT_EXACT_FLAGS, libraries=["m"], optional=True))
+                                 depends=["canbus/_payload.h"], extra_compile_args=BIT_EXACT_FLAGS, libraries=["m"],
+                                 optional=True))
+    ext_modules.append(Extension("canbus._payload", sources=["canbus/_payload.c"], depends=["canbus/_payload.h"],
+                                 extra_compile_args=BIT_EXACT_FLAGS, optional=True))
 else:
     print(f"weldemu: C cores not built for {sys.implementation.name} (they use CPython's C API); "
           "the Python paths are used", file=sys.stderr)

@@ -24,7 +24,9 @@ else to cantools (which then encodes or raises). Decoding with
 ``decode_choices=False`` (the receivers' path) uses a decoder generated from
 the DBC layout (``canbus.packer.TupleUnpacker``, bit-exact with cantools'
 ``Message.decode``, range checks included; ``decode_choices=True`` stays on
-cantools). ``check`` and
+cantools). The typed helpers of the tick's frames run in C where the
+message allows it (``canbus.packer.payload_codec``, same values and bytes,
+anything doubtful handed back to the Python paths). ``check`` and
 the decoders are pure functions of the frame's id, flags and payload, and the
 same frame reaches several receivers (six drives decode every SYNC and
 JointSetpoints), so the outcome for the latest frame of each DBC id is kept
@@ -48,8 +50,8 @@ from cantools.database.can import Database, Message
 from cantools.database.namedsignalvalue import NamedSignalValue
 
 from canbus import ids
-from canbus.crc import Reject, Rejection, frame_crc
-from canbus.packer import LinearPacker, SignalPacker, TupleUnpacker
+from canbus.crc import Reject, Rejection, payload_crc, with_payload_crc
+from canbus.packer import LinearPacker, SignalPacker, TupleUnpacker, payload_codec
 from weldemu.errors import UserError
 
 DEFAULT_DBC_PATH = Path(__file__).resolve().parent.parent / "dbc" / "weld_cell.dbc"
@@ -94,7 +96,11 @@ class CellFrame(can.Message):
         frame.error_state_indicator = False
         return frame
 
-    def __deepcopy__(self, memo: dict | None) -> "CellFrame":
+    def __deepcopy__(self, memo: dict) -> "CellFrame":
+        # copy.deepcopy then keeps this frame alive in the list at memo[id(memo)], which it creates on
+        # a KeyError the first time; the virtual bus starts a new memo for every frame, so that error
+        # was raised and caught for every frame on the bus. Creating the list first skips it.
+        memo.setdefault(id(memo), [])
         channel = self.channel
         if not isinstance(channel, (str, int, type(None))):
             channel = copy.deepcopy(channel, memo)
@@ -236,6 +242,14 @@ def _ranges(message: Message) -> tuple[tuple[str, float, float, frozenset[int] |
     return tuple(out)
 
 
+def _typed_paths(message: Message, signal_names: Sequence[str], crc: slice | None) -> tuple[Callable, Callable]:
+    """``(values, pack)`` of ``message``'s typed paths (``canbus.packer.payload_codec``): ``values(msg)``
+    gives the signals of an accepted frame or ``None``; ``pack(values)`` the payload, CRC filled in, or
+    cantools' ``EncodeError``."""
+    codecs = payload_codec(message, signal_names, crc)
+    return codecs.fast.values, (codecs.pack if codecs.fast is not codecs.reference else codecs.reference.pack)
+
+
 class CellCodec:
     """cantools codec of the cell with E2E CRC handling and fast tick paths."""
 
@@ -256,17 +270,15 @@ class CellCodec:
         self._sp_crc = self._by_name[sp.name].crc_slice
         sp_signals = ([f"SP_J{j}" for j in range(1, ids.JOINT_COUNT + 1)]
                       + [f"SP_Ctrl{j}" for j in range(1, ids.JOINT_COUNT + 1)] + ["SP_Counter"])
-        self._sp_packer = LinearPacker(sp, sp_signals)
-        self._sp_unpack = TupleUnpacker(sp, sp_signals).unpack
-        self._sp_length = sp.length
+        self._sp_signals = tuple(sp_signals)
+        self._sp_values, self._sp_pack = _typed_paths(sp, sp_signals, self._sp_crc)
         sync = self.message("SYNC")
         self._sync_id = sync.frame_id
-        self._sync_pack = LinearPacker(sync, ["SYNC_Counter"]).pack
-        self._sync_unpack = TupleUnpacker(sync, ["SYNC_Counter"]).unpack
-        self._sync_length = sync.length
+        self._sync_values, self._sync_pack = _typed_paths(sync, ["SYNC_Counter"], None)
         self._sync_id_set = frozenset((sync.frame_id,))
         self._df_packers: dict[int, LinearPacker] = {}   # by joint
-        self._df_unpack: dict[int, tuple[int, int, Callable]] = {}   # frame id -> (joint, length, unpack)
+        self._df_packs: dict[int, Callable[[Sequence[float]], bytes]] = {}   # by joint
+        self._df_values: dict[int, tuple[int, Callable]] = {}   # frame id -> (joint, values(msg))
         self._df_ids: dict[int, int] = {}                # joint -> frame id
         self._df_joint_by_id: dict[int, int] = {}
         for joint in range(1, ids.JOINT_COUNT + 1):
@@ -274,19 +286,19 @@ class CellCodec:
             p = f"DF{joint}"
             packer = LinearPacker(df, [f"{p}_ActualPos", f"{p}_Statusword", f"{p}_Counter", f"{p}_FollowingError"])
             self._df_packers[joint] = packer
-            self._df_unpack[df.frame_id] = (joint, df.length, TupleUnpacker(df, packer.signal_names).unpack)
+            values, self._df_packs[joint] = _typed_paths(df, packer.signal_names, None)
+            self._df_values[df.frame_id] = (joint, values)
             self._df_ids[joint] = df.frame_id
             self._df_joint_by_id[df.frame_id] = joint
         self._df_id_set = frozenset(self._df_joint_by_id)
         wps = self.message("WpsStatus")
-        self._wps_id, self._wps_length = wps.frame_id, wps.length
+        self._wps_id = wps.frame_id
         self._wps_id_set = frozenset((wps.frame_id,))
         self._wps_crc = self._by_name[wps.name].crc_slice
-        self._wps_unpack = TupleUnpacker(wps, WPS_STATUS_SIGNALS).unpack
-        self._wps_pack = LinearPacker(wps, WPS_STATUS_SIGNALS).pack
+        self._wps_values, self._wps_pack = _typed_paths(wps, WPS_STATUS_SIGNALS, self._wps_crc)
         arc = self.message("ArcCommand")
-        self._arc_id, self._arc_crc = arc.frame_id, self._by_name[arc.name].crc_slice
-        self._arc_pack = LinearPacker(arc, ARC_COMMAND_SIGNALS).pack
+        self._arc_id = arc.frame_id
+        _, self._arc_pack = _typed_paths(arc, ARC_COMMAND_SIGNALS, self._by_name[arc.name].crc_slice)
         fe = self.db.get_message_by_name("DriveFeedback1").get_signal_by_name("DF1_FollowingError")
         self._fe_limits_rad = (fe.minimum, fe.maximum)
 
@@ -308,21 +320,12 @@ class CellCodec:
         return self._by_name[name].crc_slice
 
     # -- E2E ------------------------------------------------------------
-    @staticmethod
-    def _crc_over(frame_id: int, data: bytes, crc_slice: slice) -> int:
-        return frame_crc(frame_id, data[:crc_slice.start] + data[crc_slice.stop:])
-
     def crc_of(self, name: str, data: bytes) -> int:
         """The E2E CRC that payload ``data`` of message ``name`` must carry."""
         layout = self._by_name[name]
         if layout.crc_slice is None:
             raise KeyError(f"{name} has no CRC field")
-        return self._crc_over(layout.message.frame_id, data, layout.crc_slice)
-
-    @classmethod
-    def _with_crc(cls, frame_id: int, data: bytes, crc_slice: slice) -> bytes:
-        crc = cls._crc_over(frame_id, data, crc_slice)
-        return data[:crc_slice.start] + crc.to_bytes(CRC_BYTES, "little") + data[crc_slice.stop:]
+        return payload_crc(layout.message.frame_id, data, layout.crc_slice)
 
     # -- generic encode/decode --------------------------------------------
     def encode_data(self, name: str, signals: Mapping[str, object]) -> bytes:
@@ -345,7 +348,7 @@ class CellCodec:
                 raise EncodeError(f"{name}: cannot encode {exc}") from exc
         if crc_name is None:
             return data
-        return self._with_crc(layout.message.frame_id, data, layout.crc_slice)
+        return with_payload_crc(layout.message.frame_id, data, layout.crc_slice)
 
     def encode(self, name: str, signals: Mapping[str, object], timestamp: float = 0.0) -> can.Message:
         """A CAN FD (BRS) ``can.Message`` of ``name`` carrying ``signals``."""
@@ -404,7 +407,7 @@ class CellCodec:
             return Rejection(Reject.LENGTH, f"{message.name}: {len(msg.data)} bytes, expected {message.length}")
         if layout.crc_slice is not None:
             data = bytes(msg.data)
-            expected = self._crc_over(message.frame_id, data, layout.crc_slice)
+            expected = payload_crc(message.frame_id, data, layout.crc_slice)
             carried = int.from_bytes(data[layout.crc_slice], "little")
             if carried != expected:
                 return Rejection(Reject.CRC, f"{message.name}: crc 0x{carried:04X}, expected 0x{expected:04X}")
@@ -464,8 +467,7 @@ class CellCodec:
         Same bytes as ``encode("JointSetpoints", ...)``; raises cantools
         ``EncodeError`` for a value outside its DBC range.
         """
-        data = self._sp_packer.pack((*positions_rad, *ctrl, counter))
-        return self._frame(self._sp_id, self._with_crc(self._sp_id, data, self._sp_crc), timestamp)
+        return self._frame(self._sp_id, self._sp_pack((*positions_rad, *ctrl, counter)), timestamp)
 
     def encode_sync(self, counter: int, timestamp: float = 0.0) -> can.Message:
         """SYNC with ``SYNC_Counter`` = ``counter``: the bytes of ``encode("SYNC", ...)``."""
@@ -473,31 +475,18 @@ class CellCodec:
 
     def decode_sync(self, msg: can.Message) -> int:
         """The SYNC_Counter of the SYNC in ``msg``; raises ``FrameRejected`` (id, length, range)."""
-        values = self._fast_values(msg, self._sync_id, self._sync_length, None, self._sync_unpack)
+        values = self._sync_values(msg)
         if values is None:   # rejected, or not a SYNC: the general path names the reason
             return self._checked_outcome(msg, self._sync_id_set, "SYNC").signals["SYNC_Counter"]
         return values[0]
 
-    def _fast_values(self, msg: can.Message, frame_id: int, length: int, crc: slice | None,
-                     unpack: Callable[[bytes], tuple | None]) -> tuple | None:
-        """``unpack``'s values for a frame a receiver accepts as ``frame_id`` (data frame, standard id,
-        length, CRC when ``crc`` is given, ranges); ``None`` otherwise: the general path then decides
-        and names the reason."""
-        if (msg.arbitration_id != frame_id or msg.is_extended_id or msg.is_error_frame or msg.is_remote_frame
-                or len(msg.data) != length):
-            return None
-        data = bytes(msg.data)
-        if crc is not None and int.from_bytes(data[crc], "little") != self._crc_over(frame_id, data, crc):
-            return None
-        return unpack(data)
-
     def decode_joint_setpoints(self, msg: can.Message) -> JointSetpointsFrame:
         """The JointSetpoints in ``msg``; raises ``FrameRejected`` (id, length, CRC, range)."""
         # No memo here: in lockstep the six drives share one decode per frame (nodes.base.ReceivedFrame).
-        values = self._fast_values(msg, self._sp_id, self._sp_length, self._sp_crc, self._sp_unpack)
+        values = self._sp_values(msg)
         if values is None:   # rejected, or not a JointSetpoints frame: the general path names the reason
             outcome = self._checked_outcome(msg, self._sp_id_set, "JointSetpoints")
-            values = tuple(outcome.signals[name] for name in self._sp_packer.signal_names)
+            values = tuple(outcome.signals[name] for name in self._sp_signals)
         n = ids.JOINT_COUNT
         return JointSetpointsFrame(values[:n], values[n:2 * n], values[2 * n])
 
@@ -518,8 +507,8 @@ class CellCodec:
     def encode_drive_feedback(self, joint: int, actual_pos_rad: float, statusword: int, counter: int,
                               following_error_rad: float, timestamp: float = 0.0) -> can.Message:
         """DriveFeedback<joint> (1..6); the following error is saturated to its field."""
-        packer = self._df_packers[joint]
-        data = packer.pack((actual_pos_rad, statusword, counter, self.saturate_following_error(following_error_rad)))
+        data = self._df_packs[joint]((actual_pos_rad, statusword, counter,
+                                      self.saturate_following_error(following_error_rad)))
         return self._frame(self._df_ids[joint], data, timestamp)
 
     def decode_drive_feedback(self, msg: can.Message) -> DriveFeedbackFrame:
@@ -528,10 +517,10 @@ class CellCodec:
 
     def drive_feedback_fields(self, msg: can.Message) -> tuple[int, float, int, int, float]:
         """:meth:`decode_drive_feedback`'s fields as a plain tuple (the controller's per-frame call)."""
-        fast = self._df_unpack.get(msg.arbitration_id)
+        fast = self._df_values.get(msg.arbitration_id)
         if fast is not None:
-            joint, length, unpack = fast
-            values = self._fast_values(msg, msg.arbitration_id, length, None, unpack)
+            joint, decode = fast
+            values = decode(msg)
             if values is not None:
                 return (joint, *values)
         # Rejected: the general path names the reason.
@@ -542,7 +531,7 @@ class CellCodec:
 
     def decode_wps_status(self, msg: can.Message) -> WpsStatusFrame:
         """The WpsStatus in ``msg``; raises ``FrameRejected`` (id, length, CRC, range, value table)."""
-        values = self._fast_values(msg, self._wps_id, self._wps_length, self._wps_crc, self._wps_unpack)
+        values = self._wps_values(msg)
         if values is not None:
             return WpsStatusFrame(*values)
         outcome = self._checked_outcome(msg, self._wps_id_set, "WpsStatus")
@@ -555,7 +544,7 @@ class CellCodec:
         ``encode("WpsStatus", ...)``; raises cantools ``EncodeError`` for a value outside its DBC range."""
         data = self._wps_pack((state, counter, arc_established, wire_stick, gas_valve, fault, current_a, voltage_v,
                                wire_feed_m_min))
-        return self._frame(self._wps_id, self._with_crc(self._wps_id, data, self._wps_crc), timestamp)
+        return self._frame(self._wps_id, data, timestamp)
 
     def encode_arc_command(self, mode: int, alive: int, current_a: float, voltage_v: float, wire_feed_m_min: float,
                            crater_current_a: float, crater_voltage_v: float, crater_wire_feed_m_min: float,
@@ -564,4 +553,4 @@ class CellCodec:
         raises cantools ``EncodeError`` for a value outside its DBC range."""
         data = self._arc_pack((mode, alive, current_a, voltage_v, wire_feed_m_min, crater_current_a,
                                crater_voltage_v, crater_wire_feed_m_min))
-        return self._frame(self._arc_id, self._with_crc(self._arc_id, data, self._arc_crc), timestamp)
+        return self._frame(self._arc_id, data, timestamp)

@@ -38,6 +38,17 @@ def frame_crc(data_id: int, covered: bytes) -> int:
     return binascii.crc_hqx(covered, data_id_crc(data_id))
 
 
+def payload_crc(data_id: int, data: bytes, crc: slice) -> int:
+    """The E2E CRC a payload ``data`` whose CRC field is the bytes ``crc`` must carry: over every other byte."""
+    return frame_crc(data_id, data[:crc.start] + data[crc.stop:])
+
+
+def with_payload_crc(data_id: int, data: bytes, crc: slice) -> bytes:
+    """``data`` with its CRC field (the bytes ``crc``, little-endian) set to :func:`payload_crc`."""
+    value = payload_crc(data_id, data, crc)
+    return data[:crc.start] + value.to_bytes(crc.stop - crc.start, "little") + data[crc.stop:]
+
+
 def next_counter(counter: int) -> int:
     """The counter value a sender puts in its next frame."""
     return (counter + 1) % COUNTER_MODULO

@@ -21,6 +21,12 @@ hand-typed):
 
 Tests (``tests/test_can_fastpath.py``) check both bit-exact against cantools
 over random values (``hypothesis``).
+
+``payload_codec`` gives a message's typed receive and send path: the C
+``canbus._payload.PayloadCodec`` for the messages ``c_fields`` accepts, with
+``PythonPayloadCodec`` (the receive checks, ``TupleUnpacker``,
+``LinearPacker``, the CRC) as its reference and for the rest
+(``tests/test_can_payload_codec.py``).
 """
 from __future__ import annotations
 
@@ -31,6 +37,13 @@ from typing import NamedTuple
 from cantools.database import EncodeError
 from cantools.database.can import Message
 from cantools.database.conversion import IdentityConversion, LinearConversion, NamedSignalConversion
+
+from canbus.crc import data_id_crc, payload_crc, with_payload_crc
+
+try:
+    from canbus._payload import PayloadCodec as _CPayloadCodec
+except ImportError:     # not built (no compiler, not CPython): PythonPayloadCodec gives the same values and bytes
+    _CPayloadCodec = None
 
 # cantools' strict range check allows this many scale steps of slack.
 _RANGE_SLACK_STEPS = 1e-6
@@ -328,3 +341,94 @@ class SignalPacker:
                 return None
             word |= (raw & mask) << start
         return word.to_bytes(self.length, "little")
+
+
+def c_fields(message: Message) -> tuple | None:
+    """Every signal of ``message`` as a field of the C decoders (``canbus/_payload.h``): ``(start,
+    length, signed, scaled, scale, offset, lo, hi)`` with ``lo..hi`` from :func:`accepted_range`;
+    ``None`` when one is beyond them (not a little-endian integer of at most 32 bits, a value table, a
+    conversion other than linear or identity) or the message is multiplexed."""
+    if message.is_multiplexed():
+        return None
+    fields = []
+    for signal in message.signals:
+        conversion = signal.conversion
+        if (signal.byte_order != "little_endian" or signal.is_float or signal.length > 32 or signal.choices
+                or type(conversion) not in (LinearConversion, IdentityConversion)):
+            return None
+        fields.append((signal.start, signal.length, signal.is_signed, type(conversion) is LinearConversion,
+                       conversion.scale, conversion.offset, *accepted_range(signal)))
+    return tuple(fields)
+
+
+class PythonPayloadCodec:
+    """One message's typed receive and send path: the reference of ``canbus._payload.PayloadCodec``.
+
+    ``values(msg)``: the values of ``signal_names`` in a received frame, or
+    ``None``: the receive checks of the codec's typed paths (a data frame with
+    the message's standard id and length, the E2E CRC when ``crc``, the CRC
+    field's bytes, is given), then :class:`TupleUnpacker` (ranges, value
+    tables). ``None`` means the general path must decide and name the reason.
+
+    ``pack(values)``: the payload of ``values`` (order ``signal_names``) as
+    :class:`LinearPacker` packs it, the CRC field filled in; raises cantools'
+    ``EncodeError`` for a value outside its range. (The C codec returns
+    ``None`` instead, and the caller then calls this path's packer.)
+
+    :func:`payload_codec` picks the C one where it can.
+    """
+
+    def __init__(self, message: Message, signal_names: Sequence[str], crc: slice | None) -> None:
+        self.frame_id, self.length, self.crc = message.frame_id, message.length, crc
+        self.unpack = TupleUnpacker(message, signal_names).unpack
+        self.packer = LinearPacker(message, signal_names)
+
+    def values(self, msg) -> tuple | None:
+        if (msg.arbitration_id != self.frame_id or msg.is_extended_id or msg.is_error_frame or msg.is_remote_frame
+                or len(msg.data) != self.length):
+            return None
+        data = bytes(msg.data)
+        crc = self.crc
+        if crc is not None and int.from_bytes(data[crc], "little") != payload_crc(self.frame_id, data, crc):
+            return None
+        return self.unpack(data)
+
+    def pack(self, values: Sequence[float]) -> bytes:
+        data = self.packer.pack(values)
+        return data if self.crc is None else with_payload_crc(self.frame_id, data, self.crc)
+
+
+def c_payload_codec(message: Message, signal_names: Sequence[str], crc: slice | None):
+    """The C ``PayloadCodec`` of ``message`` (``values`` as :class:`PythonPayloadCodec`'s; ``pack``
+    its bytes or ``None``), or ``None`` when the C core is not built or :func:`c_fields` refuses the
+    message."""
+    fields = c_fields(message)
+    if _CPayloadCodec is None or fields is None:
+        return None
+    index = {signal.name: k for k, signal in enumerate(message.signals)}
+    try:
+        signals = tuple(index[name] for name in signal_names)
+    except KeyError as exc:
+        raise ValueError(f"{message.name}: no signal {exc.args[0]}") from None
+    crc_start, crc_stop = (crc.start, crc.stop) if crc is not None else (0, 0)
+    return _CPayloadCodec(message.frame_id, message.length, crc_start, crc_stop, data_id_crc(message.frame_id),
+                          fields, signals)
+
+
+class PayloadCodecs(NamedTuple):
+    """A message's typed paths: ``fast`` (the C codec, else ``reference``) and ``reference``
+    (:class:`PythonPayloadCodec`), whose packer decides whatever ``fast.pack`` leaves (``None``)."""
+
+    fast: object
+    reference: PythonPayloadCodec
+
+    def pack(self, values: Sequence[float]) -> bytes:
+        """``reference.pack(values)``, by the fast path when it takes them."""
+        data = self.fast.pack(values)
+        return self.reference.pack(values) if data is None else data
+
+
+def payload_codec(message: Message, signal_names: Sequence[str], crc: slice | None) -> PayloadCodecs:
+    """The typed paths of ``message`` for ``signal_names`` (see :class:`PayloadCodecs`)."""
+    reference = PythonPayloadCodec(message, signal_names, crc)
+    return PayloadCodecs(c_payload_codec(message, signal_names, crc) or reference, reference)

@@ -277,6 +277,17 @@ def test_cell_frame_deep_copy_copies_every_slot(channel):
         assert clone.channel is not channel
 
 
+def test_cell_frame_deep_copy_keeps_the_memo_contract():
+    frame = CellFrame.fd(0x281, bytes(range(32)), 2.5)
+    first, second = copy.deepcopy([frame, frame])
+    assert first is second and first is not frame
+    for original in (frame, can.Message(arbitration_id=0x281, data=bytes(8))):
+        memo = {}
+        clone = copy.deepcopy(original, memo)
+        assert memo[id(original)] is clone
+        assert memo[id(memo)][-1] is original      # kept alive as long as the memo, as copy does
+
+
 @pytest.mark.parametrize("counter", [0, 1, 127, 255])
 def test_encode_sync_is_the_generic_encoding(counter):
     fast = CODEC.encode_sync(counter, 0.5)

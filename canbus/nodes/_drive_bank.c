@@ -17,19 +17,19 @@
  * Python's round() is nearbyint in the default rounding mode (half to even).
  * tests/test_drive_bank.py compares it with DriveNode frame by frame.
  *
- * setpoints_payload() takes the JointSetpoints payload itself: length, E2E
- * CRC (CRC-16/CCITT-FALSE, continued from the frame id's CRC as
- * canbus.crc.frame_crc does with binascii.crc_hqx), every signal decoded as
- * cantools does (raw * scale + offset) and range-checked as
- * canbus.packer.TupleUnpacker does; any doubt and it returns False without
- * a change, and the caller takes the codec's path, which names the reason.
- * tests/test_drive_bank.py checks it against that path on valid, corrupted
- * and out-of-range payloads.
+ * setpoints_payload() takes the JointSetpoints payload itself, checked and
+ * decoded as the codec's receivers do (decode_payload in ../_payload.h:
+ * length, E2E CRC, every signal's range); any doubt and it returns False
+ * without a change, and the caller takes the codec's path, which names the
+ * reason. tests/test_drive_bank.py checks it against that path on valid,
+ * corrupted and out-of-range payloads.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 #include <math.h>
 #include <stdint.h>
+
+#include "../_payload.h"
 
 #ifdef __FAST_MATH__
 #error "-ffast-math breaks the bit-for-bit equality with the Python reference"
@@ -52,27 +52,14 @@ typedef struct {
     double pending_target_rad;
 } Drive;
 
-#define MAX_SIGNALS 32
-#define MAX_PAYLOAD 64
-
-/* A little-endian integer signal of JointSetpoints (cantools start bit = its LSB). */
-typedef struct {
-    int start, length, is_signed, scaled;   /* scaled: raw * scale + offset; else the raw integer */
-    double scale, offset, lo, hi;           /* lo..hi: the DBC range with cantools' slack */
-} Field;
-
 typedef struct {
     PyObject_HEAD
     int count;
     /* JointSetpoints layout (layout_setpoints), for setpoints_payload */
     int sp_ready;
-    Py_ssize_t sp_length;
-    Py_ssize_t sp_crc_start, sp_crc_stop;  /* the CRC field's bytes */
-    unsigned sp_crc_seed;                  /* the CRC after the frame id's two bytes */
-    int sp_fields;
-    Field sp_field[MAX_SIGNALS];           /* every signal of the message */
+    Layout sp_layout;
     int sp_joints;
-    int sp_position[MAX_DRIVES], sp_ctrl[MAX_DRIVES], sp_counter;   /* indices into sp_field */
+    int sp_position[MAX_DRIVES], sp_ctrl[MAX_DRIVES], sp_counter;   /* indices into sp_layout.field */
     /* DriveConfig and ServoLimits (shared by the banked drives) */
     double cycle_s, velocity_max, acceleration_max, position_gain, feedforward;
     double position_min, position_max, fe_window, target_window, jump_max;
@@ -127,12 +114,6 @@ static void servo_step(const DriveBank *b, Drive *d, double target, double targe
     d->acceleration_rad_s2 = accel;
     d->velocity_rad_s += accel * dt;
     d->position_rad += d->velocity_rad_s * dt;
-}
-
-/* The raw field of a LinearPacker: round((value - offset) / scale) masked to the field. */
-static uint64_t raw_field(double value, double offset, double scale, uint64_t mask)
-{
-    return (uint64_t)(int64_t)nearbyint((value - offset) / scale) & mask;
 }
 
 /* The ints of tuple ``tuple`` (``count`` of them) into ``out``, each in 0..limit-1 (``what`` names them). */
@@ -301,57 +282,6 @@ static PyObject *DriveBank_setpoints(DriveBank *self, PyObject *const *args, Py_
     return PyBool_FromLong(apply_setpoints(self, counter, target, ctrl));
 }
 
-static unsigned short crc_table[256];
-
-/* binascii.crc_hqx's table: CRC-CCITT, polynomial 0x1021, no reflection. */
-static void make_crc_table(void)
-{
-    for (unsigned i = 0; i < 256; i++) {
-        unsigned crc = i << 8;
-        for (int bit = 0; bit < 8; bit++) {
-            crc = (crc & 0x8000) ? ((crc << 1) ^ 0x1021) : (crc << 1);
-        }
-        crc_table[i] = (unsigned short)(crc & 0xFFFF);
-    }
-}
-
-static unsigned crc_hqx(const unsigned char *data, Py_ssize_t length, unsigned crc)
-{
-    for (Py_ssize_t i = 0; i < length; i++) {
-        crc = ((crc << 8) & 0xFF00) ^ crc_table[((crc >> 8) ^ data[i]) & 0xFF];
-    }
-    return crc;
-}
-
-/* The raw integer of a field of at most 32 bits (two's complement when signed). */
-static int64_t field_raw(const unsigned char *data, const Field *f)
-{
-    int first = f->start / 8, last = (f->start + f->length - 1) / 8;
-    uint64_t word = 0;
-    for (int i = last; i >= first; i--) {
-        word = (word << 8) | data[i];
-    }
-    uint64_t raw = (word >> (f->start % 8)) & ((UINT64_C(1) << f->length) - 1);
-    if (f->is_signed && (raw >> (f->length - 1))) {
-        return (int64_t)raw - ((int64_t)1 << f->length);
-    }
-    return (int64_t)raw;
-}
-
-static int parse_field(PyObject *item, Field *f, Py_ssize_t length)
-{
-    if (!PyArg_ParseTuple(item, "iiipdddd;field: (start, length, signed, scaled, scale, offset, lo, hi)",
-                          &f->start, &f->length, &f->is_signed, &f->scaled, &f->scale, &f->offset, &f->lo, &f->hi)) {
-        return -1;
-    }
-    if (f->length < 1 || f->length > 32 || f->start < 0 || f->start + f->length > 8 * length) {
-        PyErr_Format(PyExc_ValueError, "field at bit %d of %d bits: outside 1..32 bits of the payload",
-                     f->start, f->length);
-        return -1;
-    }
-    return 0;
-}
-
 /* layout_setpoints(length, crc_start, crc_stop, crc_seed, fields, positions, ctrls, counter): the
  * JointSetpoints layout; fields: every signal as (start, length, signed, scaled, scale, offset, lo, hi);
  * positions, ctrls: per joint the index of its SP_J<n> and SP_Ctrl<n> in fields; counter: SP_Counter's. */
@@ -365,23 +295,19 @@ static PyObject *DriveBank_layout_setpoints(DriveBank *self, PyObject *args)
                           &PyTuple_Type, &positions, &PyTuple_Type, &ctrls, &counter)) {
         return NULL;
     }
-    Py_ssize_t n_fields = PyTuple_GET_SIZE(fields), joints = PyTuple_GET_SIZE(positions);
-    if (length < 1 || length > MAX_PAYLOAD || !(0 <= crc_start && crc_start <= crc_stop && crc_stop <= length)
-            || n_fields < 1 || n_fields > MAX_SIGNALS || joints < 1 || joints > MAX_DRIVES
-            || PyTuple_GET_SIZE(ctrls) != joints || counter < 0 || counter >= n_fields) {
+    self->sp_ready = 0;
+    if (parse_layout(&self->sp_layout, length, crc_start, crc_stop, crc_seed, fields) < 0) {
+        return NULL;
+    }
+    int n_fields = self->sp_layout.fields;
+    Py_ssize_t joints = PyTuple_GET_SIZE(positions);
+    if (joints < 1 || joints > MAX_DRIVES || PyTuple_GET_SIZE(ctrls) != joints || counter < 0 || counter >= n_fields) {
         PyErr_SetString(PyExc_ValueError, "layout_setpoints: inconsistent layout");
         return NULL;
     }
-    self->sp_ready = 0;
-    for (Py_ssize_t k = 0; k < n_fields; k++) {
-        if (parse_field(PyTuple_GET_ITEM(fields, k), &self->sp_field[k], length) < 0) {
-            return NULL;
-        }
-    }
-    self->sp_fields = (int)n_fields;
     self->sp_joints = (int)joints;
-    if (parse_indices(positions, self->sp_position, (int)joints, (int)n_fields, "signal index") < 0
-            || parse_indices(ctrls, self->sp_ctrl, (int)joints, (int)n_fields, "signal index") < 0) {
+    if (parse_indices(positions, self->sp_position, (int)joints, n_fields, "signal index") < 0
+            || parse_indices(ctrls, self->sp_ctrl, (int)joints, n_fields, "signal index") < 0) {
         return NULL;
     }
     for (int j = 0; j < self->count; j++) {
@@ -391,10 +317,6 @@ static PyObject *DriveBank_layout_setpoints(DriveBank *self, PyObject *args)
         }
     }
     self->sp_counter = counter;
-    self->sp_length = length;
-    self->sp_crc_start = crc_start;
-    self->sp_crc_stop = crc_stop;
-    self->sp_crc_seed = crc_seed & 0xFFFF;
     self->sp_ready = 1;
     Py_RETURN_NONE;
 }
@@ -411,25 +333,9 @@ static PyObject *DriveBank_setpoints_payload(DriveBank *self, PyObject *arg)
     if (PyObject_GetBuffer(arg, &view, PyBUF_SIMPLE) < 0) {
         return NULL;
     }
-    const unsigned char *data = view.buf;
-    int ok = view.len == self->sp_length;
-    if (ok) {
-        unsigned crc = crc_hqx(data, self->sp_crc_start, self->sp_crc_seed);
-        crc = crc_hqx(data + self->sp_crc_stop, self->sp_length - self->sp_crc_stop, crc);
-        unsigned carried = 0;
-        for (Py_ssize_t i = self->sp_crc_stop - 1; i >= self->sp_crc_start; i--) {
-            carried = (carried << 8) | data[i];
-        }
-        ok = carried == crc;
-    }
     double value[MAX_SIGNALS];
     int64_t raw[MAX_SIGNALS];
-    for (int k = 0; ok && k < self->sp_fields; k++) {
-        const Field *f = &self->sp_field[k];
-        raw[k] = field_raw(data, f);
-        value[k] = f->scaled ? (double)raw[k] * f->scale + f->offset : (double)raw[k];
-        ok = f->lo <= value[k] && value[k] <= f->hi;
-    }
+    int ok = decode_payload(&self->sp_layout, view.buf, view.len, value, raw);
     PyBuffer_Release(&view);
     if (!ok) {
         Py_RETURN_FALSE;

@@ -35,7 +35,6 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import can
-from cantools.database.conversion import IdentityConversion, LinearConversion
 
 from canbus import ids
 from canbus.codec import CellFrame, FrameRejected
@@ -45,7 +44,7 @@ from canbus.nodes.base import CanNode
 from canbus.nodes.cia402 import OPERATION_ENABLED, STATE_BITS, Cia402Machine
 from canbus.nodes.drive import DriveNode
 from canbus.nodes.nmt import due_s
-from canbus.packer import accepted_range
+from canbus.packer import c_fields
 
 try:
     from canbus.nodes import _drive_bank
@@ -211,16 +210,9 @@ def _setpoints_layout(codec) -> tuple | None:
     signal missing): the codec then decodes every JointSetpoints."""
     name = "JointSetpoints"
     message, crc = codec.message(name), codec.crc_field(name)
-    if crc is None or message.is_multiplexed():
+    fields = c_fields(message)
+    if crc is None or fields is None:
         return None
-    fields = []
-    for signal in message.signals:
-        conversion = signal.conversion
-        if (signal.byte_order != "little_endian" or signal.is_float or signal.length > 32 or signal.choices
-                or type(conversion) not in (LinearConversion, IdentityConversion)):
-            return None
-        fields.append((signal.start, signal.length, signal.is_signed, type(conversion) is LinearConversion,
-                       conversion.scale, conversion.offset, *accepted_range(signal)))
     index = {signal.name: k for k, signal in enumerate(message.signals)}
     joints = range(1, ids.JOINT_COUNT + 1)
     try:
@@ -231,7 +223,7 @@ def _setpoints_layout(codec) -> tuple | None:
         return None
     if any(fields[k][3] for k in (*ctrls, counter)):     # control bits and counter are raw integers
         return None
-    return (message.length, crc.start, crc.stop, data_id_crc(message.frame_id), tuple(fields), positions, ctrls,
+    return (message.length, crc.start, crc.stop, data_id_crc(message.frame_id), fields, positions, ctrls,
             counter)
 
 

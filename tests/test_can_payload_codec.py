@@ -1,0 +1,235 @@
+"""The C payload codec (``canbus._payload``) gives what the Python typed paths and cantools give.
+
+References: cantools' ``Message.decode`` with the receiver's rules read off
+the DBC (``reference_decode``: CRC, ranges, value tables) and its strict
+``Message.encode`` with the CRC filled in, and
+``canbus.packer.PythonPayloadCodec`` (the path used where the C is not
+built). Frames are random: payloads of every length near the message's,
+with and without a valid CRC, raw values across and beyond each signal's
+range, and frames that are not the message's data frame; values to pack
+are drawn across and beyond each signal's range, off the scale's grid.
+"""
+from __future__ import annotations
+
+import can
+import numpy as np
+import pytest
+from cantools.database import EncodeError
+from cantools.database.can import Message, Signal
+from cantools.database.conversion import BaseConversion, IdentityConversion
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import canbus._payload
+from canbus.crc import with_payload_crc
+from canbus.packer import PythonPayloadCodec, c_fields, c_payload_codec
+from test_can_fastpath import CODEC, reference_decode, with_valid_crc
+
+TICK_MESSAGES = ["SYNC", "JointSetpoints", *(f"DriveFeedback{j}" for j in range(1, 7))]
+
+
+def _signal(name, start, length, signed=False, scale=1, offset=0, low=None, high=None):
+    return Signal(name, start, length, is_signed=signed, minimum=low, maximum=high,
+                  conversion=BaseConversion.factory(scale=scale, offset=offset, is_float=False))
+
+
+SYNTHETIC = {
+    # signed and unsigned 32-bit fields off byte boundaries, a 1-bit flag, ranges narrower than the fields
+    "narrow": Message(0x301, "Narrow", 12, [
+        _signal("Flag", 0, 1),
+        _signal("Pos", 3, 32, signed=True, scale=1e-6, low=-2.5, high=2.5),
+        _signal("Level", 35, 7, low=10, high=100),
+        _signal("Trim", 42, 11, signed=True, scale=0.5, offset=-1, low=-300, high=250),
+        _signal("Count", 64, 32, low=0, high=4_000_000_000),
+    ]),
+    # a gap first, an identity field without limits, an offset-only conversion
+    "open": Message(0x302, "Open", 6, [
+        _signal("Raw", 8, 16, signed=True),
+        _signal("Offset", 24, 24, scale=1, offset=0.5, low=0.5, high=1e6),
+    ]),
+}
+
+
+def _both(message, signal_names, crc):
+    c_codec = c_payload_codec(message, signal_names, crc)
+    assert isinstance(c_codec, canbus._payload.PayloadCodec)
+    return c_codec, PythonPayloadCodec(message, signal_names, crc)
+
+
+def _payloads(message):
+    """Payloads of the message's length (CRC fixed or not) and, sometimes, one byte off it."""
+    length = message.length
+    sized = st.one_of(st.binary(min_size=length, max_size=length),
+                      st.binary(min_size=max(length - 1, 0), max_size=length + 1))
+    return st.tuples(sized, st.booleans()).map(
+        lambda drawn: with_valid_crc(message, drawn[0]) if drawn[1] and len(drawn[0]) == length else drawn[0])
+
+
+def _check(message, decoders, signal_names, payload):
+    c_decoder, python_decoder = decoders
+    msg = can.Message(arbitration_id=message.frame_id, data=payload, is_extended_id=False, is_fd=True)
+    got, expected = c_decoder.values(msg), python_decoder.values(msg)
+    assert got == expected
+    assert [type(v) for v in got or ()] == [type(v) for v in expected or ()]
+    if len(payload) != message.length:
+        assert got is None
+        return got
+    reason, signals = reference_decode(message, payload)
+    assert got == (None if reason is not None else tuple(signals[n] for n in signal_names))
+    return got
+
+
+@pytest.mark.parametrize("name", TICK_MESSAGES)
+@settings(max_examples=400, deadline=None)
+@given(data=st.data())
+def test_c_decoder_equals_python_and_cantools_on_the_tick_messages(name, data):
+    message = CODEC.message(name)
+    names = data.draw(st.permutations([s.name for s in message.signals]))
+    names = names[:data.draw(st.integers(1, len(names)))]
+    decoders = _both(message, names, CODEC.crc_field(name))
+    _check(message, decoders, names, data.draw(_payloads(message)))
+
+
+@pytest.mark.parametrize("name", sorted(SYNTHETIC))
+@settings(max_examples=600, deadline=None)
+@given(data=st.data())
+def test_c_decoder_equals_python_and_cantools_on_synthetic_layouts(name, data):
+    message = SYNTHETIC[name]
+    names = [s.name for s in message.signals]
+    _check(message, _both(message, names, None), names, data.draw(_payloads(message)))
+
+
+def test_the_checks_both_ways():
+    """Each check accepts and refuses at least once over these frames, so none of them is idle."""
+    message = CODEC.message("JointSetpoints")
+    names = [s.name for s in message.signals]
+    decoders = _both(message, names, CODEC.crc_field("JointSetpoints"))
+    good = bytes(CODEC.encode_joint_setpoints([0.1, -0.2, 0.3, -0.4, 0.5, -0.6], (3,) * 6, 42).data)
+    assert _check(message, decoders, names, good)[names.index("SP_Counter")] == 42
+    assert _check(message, decoders, names, good[:-1]) is None
+    flipped = bytearray(good)
+    flipped[5] ^= 0x10
+    assert _check(message, decoders, names, bytes(flipped)) is None                      # CRC
+    past = bytearray(good)
+    past[0:4] = (12_566_371 + 1).to_bytes(4, "little")                                   # SP_J1 past its range
+    assert _check(message, decoders, names, with_valid_crc(message, bytes(past))) is None
+    narrow = SYNTHETIC["narrow"]
+    at_limit = narrow.encode({"Flag": 1, "Pos": 2.5, "Level": 100, "Trim": -300, "Count": 4_000_000_000})
+    narrow_names = [s.name for s in narrow.signals]
+    narrow_decoders = _both(narrow, narrow_names, None)
+    assert _check(narrow, narrow_decoders, narrow_names, at_limit) == (1, 2.5, 100, -300.0, 4_000_000_000)
+    beyond = bytearray(at_limit)
+    beyond[8:12] = (4_000_000_001).to_bytes(4, "little")
+    assert _check(narrow, narrow_decoders, narrow_names, bytes(beyond)) is None
+
+
+@pytest.mark.parametrize("change", [dict(arbitration_id=0x7FF), dict(is_extended_id=True),
+                                    dict(is_remote_frame=True), dict(is_error_frame=True)])
+def test_only_the_messages_data_frame_is_decoded(change):
+    good = CODEC.encode_drive_feedback(2, 0.25, 0x1237, 9, 0.001)
+    message = CODEC.message("DriveFeedback2")
+    c_decoder, python_decoder = _both(message, [s.name for s in message.signals], None)
+    assert c_decoder.values(good) == python_decoder.values(good) == (0.25, 0x1237, 9, 0.001)
+    other = can.Message(arbitration_id=good.arbitration_id, data=good.data, is_extended_id=False, is_fd=True)
+    for attribute, value in change.items():
+        setattr(other, attribute, value)
+    assert c_decoder.values(other) is None and python_decoder.values(other) is None
+
+
+def test_c_fields_refuses_what_the_core_cannot_decode():
+    assert c_fields(CODEC.message("WpsStatus")) is None          # value tables
+    wide = Message(0x303, "Wide", 8, [_signal("Wide", 0, 33)])
+    big_endian = Message(0x304, "Big", 2, [Signal("B", 7, 16, byte_order="big_endian")])
+    floating = Message(0x305, "Float", 4, [Signal("F", 0, 32, conversion=BaseConversion.factory(is_float=True))])
+    for message in (wide, big_endian, floating):
+        assert c_fields(message) is None and c_payload_codec(message, [message.signals[0].name], None) is None
+    assert all(c_fields(CODEC.message(name)) is not None for name in TICK_MESSAGES)
+
+
+def test_the_codec_refuses_an_unknown_signal_or_an_inconsistent_layout():
+    message = CODEC.message("SYNC")
+    with pytest.raises(ValueError, match="no signal"):
+        c_payload_codec(message, ["Nope"], None)
+    fields = c_fields(message)
+    with pytest.raises(ValueError):
+        canbus._payload.PayloadCodec(message.frame_id, message.length, 0, 3, 0, fields, (0,))   # CRC past the end
+    with pytest.raises(ValueError):
+        canbus._payload.PayloadCodec(message.frame_id, message.length, 0, 0, 0, fields, (len(fields),))
+
+
+def _physical(signal, data, beyond: bool):
+    """A value for ``signal``: in its range, on or off the scale's grid; past it when ``beyond`` (and
+    the DBC gives the range: without one, the packers mask what does not fit, cantools raises)."""
+    low, high = signal.minimum, signal.maximum
+    if low is None or high is None:     # an open range: stay within the field
+        raw = (1 << signal.length) - 1
+        low, high = (-(raw // 2) - 1, raw // 2) if signal.is_signed else (0, raw)
+        low, high = (low * signal.conversion.scale + signal.conversion.offset,
+                     high * signal.conversion.scale + signal.conversion.offset)
+    elif beyond:
+        span = max(high - low, 1)
+        return data.draw(st.sampled_from([low - span * 0.01 - 1e-3, high + span * 0.01 + 1e-3, float("nan")]))
+    if isinstance(signal.conversion, IdentityConversion):
+        return data.draw(st.integers(int(low), int(high)))
+    return data.draw(st.floats(low, high, allow_nan=False))
+
+
+def _check_pack(message, names, crc, data):
+    c_codec, python_codec = _both(message, names, crc)
+    beyond = data.draw(st.integers(-1, len(names) - 1))          # one value past its range, or none
+    values = tuple(_physical(message.get_signal_by_name(n), data, k == beyond) for k, n in enumerate(names))
+    signals = {s.name: 0 for s in message.signals} | dict(zip(names, values))
+    try:
+        # cantools lets NaN through its range check and fails rounding it (ValueError); the packer refuses it
+        expected = None if any(v != v for v in values) else message.encode(signals, strict=True)
+    except EncodeError:
+        expected = None
+    if expected is None:
+        with pytest.raises(EncodeError):
+            python_codec.pack(values)
+        assert c_codec.pack(values) is None
+        return
+    if crc is not None:
+        expected = with_payload_crc(message.frame_id, expected, crc)
+    assert python_codec.pack(values) == expected
+    assert c_codec.pack(values) == expected
+
+
+@pytest.mark.parametrize("name", TICK_MESSAGES)
+@settings(max_examples=400, deadline=None)
+@given(data=st.data())
+def test_c_pack_equals_python_and_cantools_on_the_tick_messages(name, data):
+    message = CODEC.message(name)
+    names = [s.name for s in message.signals if not s.name.endswith("_Crc")]
+    names = data.draw(st.permutations(names))
+    _check_pack(message, names, CODEC.crc_field(name), data)
+
+
+@pytest.mark.parametrize("name", sorted(SYNTHETIC))
+@settings(max_examples=600, deadline=None)
+@given(data=st.data())
+def test_c_pack_equals_python_and_cantools_on_synthetic_layouts(name, data):
+    message = SYNTHETIC[name]
+    _check_pack(message, [s.name for s in message.signals], None, data)
+
+
+def test_c_pack_rounds_half_to_even_as_python():
+    message = SYNTHETIC["narrow"]
+    names = ["Trim"]                        # scale 0.5, offset -1: raw = (v + 1) / 0.5
+    c_codec, python_codec = _both(message, names, None)
+    for value in (-0.75, -0.25, 0.25, 0.75, 1.25):     # raw 0.5, 1.5, 2.5, 3.5, 4.5: half-way every time
+        assert c_codec.pack((value,)) == python_codec.pack((value,))
+
+
+def test_c_pack_leaves_anything_but_plain_numbers_to_python():
+    message = CODEC.message("SYNC")
+    c_codec, python_codec = _both(message, ["SYNC_Counter"], None)
+    assert c_codec.pack((7,)) == python_codec.pack((7,)) == bytes([7])
+    for value in (True, np.int64(7), "7", 7.0 + 0j, 2 ** 70):
+        assert c_codec.pack((value,)) is None
+    with pytest.raises(ValueError, match="1 values expected"):
+        c_codec.pack((1, 2))
+    open_range = SYNTHETIC["open"]                    # "Raw" has no DBC range: only the field limits it
+    c_open, python_open = _both(open_range, ["Raw", "Offset"], None)
+    assert c_open.pack((-1, 1.0)) == python_open.pack((-1, 1.0))
+    assert c_open.pack((2 ** 70, 1.0)) is None        # past a double's exact integers: Python's ints decide
