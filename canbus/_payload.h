@@ -1,9 +1,9 @@
 /* Payload checks and decoding shared by the C fast paths (canbus/_payload.c, canbus/nodes/_drive_bank.c).
  *
  * A Layout is a DBC message whose signals are all little-endian integers of
- * at most 32 bits with a linear or identity conversion and no value table
- * (canbus.packer.c_fields reads it off the cantools Message), with the bytes
- * of its E2E CRC field, if any.  decode_payload() does what the codec's
+ * at most 32 bits with a linear or identity conversion, value tables only on
+ * unscaled ones (canbus.packer.c_fields reads it off the cantools Message),
+ * with the bytes of its E2E CRC field, if any.  decode_payload() does what the codec's
  * receivers do with such a payload:
  *
  *   - the payload has the message's length;
@@ -13,7 +13,8 @@
  *   - every signal, decoded as cantools does (raw * scale + offset in
  *     doubles, or the raw integer for an identity conversion), lies in the
  *     range canbus.packer.accepted_range gives (the DBC range with cantools'
- *     slack), the check canbus.packer.TupleUnpacker makes.
+ *     slack) or, for a signal with a value table, is one of its raw values:
+ *     the checks canbus.packer.TupleUnpacker makes.
  *
  * encode_payload() is the other way, canbus.packer.LinearPacker's pack and the
  * codec's CRC fill-in.  The doubles are those of Python's int * float +
@@ -30,11 +31,14 @@
 
 #define MAX_SIGNALS 32
 #define MAX_PAYLOAD 64
+#define MAX_CHOICES 32
 
 /* One signal (cantools start bit = its LSB in the little-endian payload). */
 typedef struct {
     int start, length, is_signed, scaled;   /* scaled: raw * scale + offset; else the raw integer */
     double scale, offset, lo, hi;           /* lo..hi: the DBC range with cantools' slack */
+    int choices;                            /* > 0: a value table (raw values in choice), checked on receive */
+    int64_t choice[MAX_CHOICES];            /*      instead of the range; sending checks the range */
 } Field;
 
 typedef struct {
@@ -84,8 +88,10 @@ static inline int64_t field_raw(const unsigned char *data, const Field *f)
 
 static inline int parse_field(PyObject *item, Field *f, Py_ssize_t length)
 {
-    if (!PyArg_ParseTuple(item, "iiipdddd;field: (start, length, signed, scaled, scale, offset, lo, hi)",
-                          &f->start, &f->length, &f->is_signed, &f->scaled, &f->scale, &f->offset, &f->lo, &f->hi)) {
+    PyObject *choices;
+    if (!PyArg_ParseTuple(item, "iiipddddO!;field: (start, length, signed, scaled, scale, offset, lo, hi, choices)",
+                          &f->start, &f->length, &f->is_signed, &f->scaled, &f->scale, &f->offset, &f->lo, &f->hi,
+                          &PyTuple_Type, &choices)) {
         return -1;
     }
     if (f->length < 1 || f->length > 32 || f->start < 0 || f->start + f->length > 8 * length) {
@@ -93,7 +99,34 @@ static inline int parse_field(PyObject *item, Field *f, Py_ssize_t length)
                      f->start, f->length);
         return -1;
     }
+    Py_ssize_t count = PyTuple_GET_SIZE(choices);
+    if (count > MAX_CHOICES || (count && f->scaled)) {
+        PyErr_Format(PyExc_ValueError, "field at bit %d: at most %d choices, of a raw (unscaled) signal",
+                     f->start, MAX_CHOICES);
+        return -1;
+    }
+    for (Py_ssize_t i = 0; i < count; i++) {
+        f->choice[i] = PyLong_AsLongLong(PyTuple_GET_ITEM(choices, i));
+        if (f->choice[i] == -1 && PyErr_Occurred()) {
+            return -1;
+        }
+    }
+    f->choices = (int)count;
     return 0;
+}
+
+/* The receive check of one decoded field: in its value table if it has one, else in its range. */
+static inline int field_accepted(const Field *f, double value, int64_t raw)
+{
+    if (f->choices) {
+        for (int i = 0; i < f->choices; i++) {
+            if (f->choice[i] == raw) {
+                return 1;
+            }
+        }
+        return 0;
+    }
+    return f->lo <= value && value <= f->hi;
 }
 
 /* The raw field of a canbus.packer.LinearPacker: round((value - offset) / scale), Python's round
@@ -149,16 +182,33 @@ static inline int decode_payload(const Layout *layout, const unsigned char *data
         const Field *f = &layout->field[k];
         raw[k] = field_raw(data, f);
         value[k] = f->scaled ? (double)raw[k] * f->scale + f->offset : (double)raw[k];
-        if (!(f->lo <= value[k] && value[k] <= f->hi)) {
+        if (!field_accepted(f, value[k], raw[k])) {
             return 0;
         }
     }
     return 1;
 }
 
+/* Whether an unscaled value of a field with a value table rounds to one of its raw values (cantools'
+ * strict encode then skips the range check). */
+static inline int in_table(const Field *f, double value)
+{
+    if (!f->choices || !isfinite(value)) {
+        return 0;
+    }
+    double raw = nearbyint(value);
+    for (int i = 0; i < f->choices; i++) {
+        if ((double)f->choice[i] == raw) {
+            return 1;
+        }
+    }
+    return 0;
+}
+
 /* 1 with the payload of ``value`` in ``out`` (layout->length bytes), as LinearPacker packs it and the
  * codec fills in the CRC: each field k with given[k] from value[k] (range-checked as LinearPacker
- * does), the others 0, then the CRC field; 0 (``out`` undefined) when a value is outside its range. */
+ * does: in range, or rounding to a value of its table), the others 0, then the CRC field; 0 (``out``
+ * undefined) when a value is outside its range. */
 static inline int encode_payload(const Layout *layout, const double *value, const unsigned char *given, unsigned char *out)
 {
     memset(out, 0, (size_t)layout->length);
@@ -167,10 +217,10 @@ static inline int encode_payload(const Layout *layout, const double *value, cons
             continue;
         }
         const Field *f = &layout->field[k];
-        if (!(f->lo <= value[k] && value[k] <= f->hi)) {
+        double scaled = f->scaled ? (value[k] - f->offset) / f->scale : value[k];
+        if (!(f->lo <= value[k] && value[k] <= f->hi) && !in_table(f, scaled)) {
             return 0;
         }
-        double scaled = f->scaled ? (value[k] - f->offset) / f->scale : value[k];
         if (!(fabs(scaled) < 0x1p62)) {      /* a DBC range wider than any field: leave it to Python's ints */
             return 0;
         }

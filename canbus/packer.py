@@ -30,6 +30,7 @@ over random values (``hypothesis``).
 """
 from __future__ import annotations
 
+import math
 import struct
 from collections.abc import Mapping, Sequence
 from typing import NamedTuple
@@ -130,7 +131,9 @@ class LinearPacker:
     ``ValueError`` at construction. A signal with a value table takes its
     number (as cantools' strict encode does for a number), not a name.
 
-    ``pack`` is generated source: per signal a range check, the raw value
+    ``pack`` is generated source: per signal a range check (skipped, as
+    cantools skips it, for a value whose raw value is in the signal's value
+    table), the raw value
     (cantools' ``numeric_scaled_to_raw`` written out for ``LinearConversion``,
     ``round((v - offset) / scale)``, and ``IdentityConversion``, ``round(v)``;
     called as is for any other conversion), masked and shifted into place.
@@ -140,6 +143,7 @@ class LinearPacker:
         _supported(message)
         items = _struct_layout(message)
         namespace: dict[str, object] = {"EncodeError": EncodeError, "_out_of_range": self._out_of_range,
+                                        "_isfinite": math.isfinite,
                                         "_pack": struct.Struct(_struct_format(message, items, False)).pack}
         lines = []
         raws: dict[str, str] = {}
@@ -149,7 +153,6 @@ class LinearPacker:
             conversion = signal.conversion
             namespace[f"lo{k}"], namespace[f"hi{k}"] = accepted_range(signal)
             ranges.append((namespace[f"lo{k}"], namespace[f"hi{k}"]))
-            lines.append(f"    if not lo{k} <= v{k} <= hi{k}: _out_of_range({name!r}, v{k}, lo{k}, hi{k})")
             if type(conversion) is LinearConversion:
                 namespace[f"s{k}"], namespace[f"o{k}"] = conversion.scale, conversion.offset
                 raw = f"round((v{k} - o{k}) / s{k})"
@@ -158,6 +161,11 @@ class LinearPacker:
             else:
                 namespace[f"raw{k}"] = conversion.numeric_scaled_to_raw
                 raw = f"raw{k}(v{k})"
+            in_range = f"lo{k} <= v{k} <= hi{k}"
+            if signal.choices:   # as cantools: a value whose raw value is in the table skips the range check
+                namespace[f"c{k}"] = frozenset(signal.choices)
+                in_range += f" or (_isfinite(v{k}) and {raw} in c{k})"
+            lines.append(f"    if not ({in_range}): _out_of_range({name!r}, v{k}, lo{k}, hi{k})")
             # Two's complement of signed raws falls out of the mask.
             raws[name] = f"({raw}) & {(1 << signal.length) - 1:#x}"
         fields = []
@@ -345,19 +353,23 @@ class SignalPacker:
 
 def c_fields(message: Message) -> tuple | None:
     """Every signal of ``message`` as a field of the C decoders (``canbus/_payload.h``): ``(start,
-    length, signed, scaled, scale, offset, lo, hi)`` with ``lo..hi`` from :func:`accepted_range`;
-    ``None`` when one is beyond them (not a little-endian integer of at most 32 bits, a value table, a
-    conversion other than linear or identity) or the message is multiplexed."""
+    length, signed, scaled, scale, offset, lo, hi, choices)`` with ``lo..hi`` from
+    :func:`accepted_range` and ``choices`` the raw values of its value table (``()``: none); ``None``
+    when one is beyond them (not a little-endian integer of at most 32 bits, a conversion other than
+    linear or identity, a value table on a scaled signal or of more than 32 entries) or the message is
+    multiplexed."""
     if message.is_multiplexed():
         return None
     fields = []
     for signal in message.signals:
-        conversion = signal.conversion
-        if (signal.byte_order != "little_endian" or signal.is_float or signal.length > 32 or signal.choices
-                or type(conversion) not in (LinearConversion, IdentityConversion)):
+        conversion = _conversion(signal)
+        choices = tuple(sorted(signal.choices)) if signal.choices else ()
+        if (signal.byte_order != "little_endian" or signal.is_float or signal.length > 32
+                or type(conversion) not in (LinearConversion, IdentityConversion)
+                or (choices and (type(conversion) is not IdentityConversion or len(choices) > 32))):
             return None
         fields.append((signal.start, signal.length, signal.is_signed, type(conversion) is LinearConversion,
-                       conversion.scale, conversion.offset, *accepted_range(signal)))
+                       conversion.scale, conversion.offset, *accepted_range(signal), choices))
     return tuple(fields)
 
 

@@ -25,7 +25,7 @@ from canbus.crc import with_payload_crc
 from canbus.packer import PythonPayloadCodec, c_fields, c_payload_codec
 from test_can_fastpath import CODEC, reference_decode, with_valid_crc
 
-TICK_MESSAGES = ["SYNC", "JointSetpoints", *(f"DriveFeedback{j}" for j in range(1, 7))]
+C_MESSAGES = ["SYNC", "JointSetpoints", *(f"DriveFeedback{j}" for j in range(1, 7)), "WpsStatus", "ArcCommand"]
 
 
 def _signal(name, start, length, signed=False, scale=1, offset=0, low=None, high=None):
@@ -56,13 +56,31 @@ def _both(message, signal_names, crc):
     return c_codec, PythonPayloadCodec(message, signal_names, crc)
 
 
-def _payloads(message):
-    """Payloads of the message's length (CRC fixed or not) and, sometimes, one byte off it."""
+def _payloads(message, data):
+    """A payload: random bytes of the message's length (CRC fixed or not) or one byte off it, or the
+    encoding of values drawn inside every signal's range or value table (valid but for the CRC, which
+    is fixed or not), with a bit flipped or not."""
     length = message.length
-    sized = st.one_of(st.binary(min_size=length, max_size=length),
-                      st.binary(min_size=max(length - 1, 0), max_size=length + 1))
-    return st.tuples(sized, st.booleans()).map(
-        lambda drawn: with_valid_crc(message, drawn[0]) if drawn[1] and len(drawn[0]) == length else drawn[0])
+    kind = data.draw(st.sampled_from(["random", "off by one", "encoded", "encoded, one bit flipped"]))
+    if kind == "off by one":
+        return data.draw(st.sampled_from([max(length - 1, 0), length + 1]).flatmap(
+            lambda size: st.binary(min_size=size, max_size=size)))
+    if kind == "random":
+        payload = data.draw(st.binary(min_size=length, max_size=length))
+    else:
+        values = {}
+        for signal in message.signals:
+            if signal.choices:
+                values[signal.name] = data.draw(st.sampled_from(sorted(signal.choices)))
+            else:
+                values[signal.name] = _physical(signal, data, beyond=False)
+        payload = message.encode(values, strict=False)
+        if kind.endswith("flipped"):
+            bit = data.draw(st.integers(0, 8 * length - 1))
+            flipped = bytearray(payload)
+            flipped[bit // 8] ^= 1 << (bit % 8)
+            payload = bytes(flipped)
+    return with_valid_crc(message, payload) if data.draw(st.booleans()) else payload
 
 
 def _check(message, decoders, signal_names, payload):
@@ -79,15 +97,15 @@ def _check(message, decoders, signal_names, payload):
     return got
 
 
-@pytest.mark.parametrize("name", TICK_MESSAGES)
+@pytest.mark.parametrize("name", C_MESSAGES)
 @settings(max_examples=400, deadline=None)
 @given(data=st.data())
-def test_c_decoder_equals_python_and_cantools_on_the_tick_messages(name, data):
+def test_c_decoder_equals_python_and_cantools_on_the_cells_messages(name, data):
     message = CODEC.message(name)
     names = data.draw(st.permutations([s.name for s in message.signals]))
     names = names[:data.draw(st.integers(1, len(names)))]
     decoders = _both(message, names, CODEC.crc_field(name))
-    _check(message, decoders, names, data.draw(_payloads(message)))
+    _check(message, decoders, names, _payloads(message, data))
 
 
 @pytest.mark.parametrize("name", sorted(SYNTHETIC))
@@ -96,7 +114,7 @@ def test_c_decoder_equals_python_and_cantools_on_the_tick_messages(name, data):
 def test_c_decoder_equals_python_and_cantools_on_synthetic_layouts(name, data):
     message = SYNTHETIC[name]
     names = [s.name for s in message.signals]
-    _check(message, _both(message, names, None), names, data.draw(_payloads(message)))
+    _check(message, _both(message, names, None), names, _payloads(message, data))
 
 
 def test_the_checks_both_ways():
@@ -137,13 +155,16 @@ def test_only_the_messages_data_frame_is_decoded(change):
 
 
 def test_c_fields_refuses_what_the_core_cannot_decode():
-    assert c_fields(CODEC.message("WpsStatus")) is None          # value tables
     wide = Message(0x303, "Wide", 8, [_signal("Wide", 0, 33)])
     big_endian = Message(0x304, "Big", 2, [Signal("B", 7, 16, byte_order="big_endian")])
     floating = Message(0x305, "Float", 4, [Signal("F", 0, 32, conversion=BaseConversion.factory(is_float=True))])
-    for message in (wide, big_endian, floating):
+    scaled_table = Message(0x306, "ScaledTable", 1, [Signal("T", 0, 8, conversion=BaseConversion.factory(
+        scale=0.5, offset=0, choices={0: "OFF", 2: "ON"}, is_float=False))])
+    long_table = Message(0x307, "LongTable", 1, [Signal("T", 0, 8, conversion=BaseConversion.factory(
+        scale=1, offset=0, choices={k: f"V{k}" for k in range(33)}, is_float=False))])
+    for message in (wide, big_endian, floating, scaled_table, long_table):
         assert c_fields(message) is None and c_payload_codec(message, [message.signals[0].name], None) is None
-    assert all(c_fields(CODEC.message(name)) is not None for name in TICK_MESSAGES)
+    assert all(c_fields(CODEC.message(name)) is not None for name in C_MESSAGES)
 
 
 def test_the_codec_refuses_an_unknown_signal_or_an_inconsistent_layout():
@@ -195,10 +216,10 @@ def _check_pack(message, names, crc, data):
     assert c_codec.pack(values) == expected
 
 
-@pytest.mark.parametrize("name", TICK_MESSAGES)
+@pytest.mark.parametrize("name", C_MESSAGES)
 @settings(max_examples=400, deadline=None)
 @given(data=st.data())
-def test_c_pack_equals_python_and_cantools_on_the_tick_messages(name, data):
+def test_c_pack_equals_python_and_cantools_on_the_cells_messages(name, data):
     message = CODEC.message(name)
     names = [s.name for s in message.signals if not s.name.endswith("_Crc")]
     names = data.draw(st.permutations(names))
@@ -233,3 +254,22 @@ def test_c_pack_leaves_anything_but_plain_numbers_to_python():
     c_open, python_open = _both(open_range, ["Raw", "Offset"], None)
     assert c_open.pack((-1, 1.0)) == python_open.pack((-1, 1.0))
     assert c_open.pack((2 ** 70, 1.0)) is None        # past a double's exact integers: Python's ints decide
+
+
+def test_a_value_rounding_into_the_value_table_skips_the_range_check_as_in_cantools():
+    message = CODEC.message("WpsStatus")
+    names = [s.name for s in message.signals if not s.name.endswith("_Crc")]
+    c_codec, python_codec = _both(message, names, CODEC.crc_field("WpsStatus"))
+    base = {name: 0 for name in names}
+    for state, accepted in ((-0.3, True), (-0.7, False), (7.4, True), (float("inf"), False)):
+        values = tuple((base | {"Wps_State": state})[name] for name in names)
+        if accepted:        # raw 0 / 7: in the table, so cantools takes it though it is outside [0, 7]
+            expected = with_payload_crc(message.frame_id, message.encode(
+                dict(zip(names, values)) | {"Wps_Crc": 0}, strict=True), CODEC.crc_field("WpsStatus"))
+            assert c_codec.pack(values) == python_codec.pack(values) == expected
+        else:
+            with pytest.raises((EncodeError, OverflowError)):     # cantools fails rounding infinity
+                message.encode(dict(zip(names, values)) | {"Wps_Crc": 0}, strict=True)
+            with pytest.raises(EncodeError):
+                python_codec.pack(values)
+            assert c_codec.pack(values) is None
