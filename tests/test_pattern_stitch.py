@@ -301,11 +301,12 @@ def test_power_source_fault_ends_with_arc_off():
 
 # ---- properties --------------------------------------------------------------------------
 
-from hypothesis import given, settings, strategies as st  # noqa: E402
+from hypothesis import example, given, settings, strategies as st  # noqa: E402
 
 
 @settings(max_examples=300, deadline=None)
 @given(seam=st.floats(10.0, 3000.0), length=st.floats(5.0, 100.0), gap=st.floats(1.0, 200.0))
+@example(seam=75.0, length=24.999999999999986, gap=1.0)    # the denser layout's "gaps" would be 1.4e-14 mm
 def test_layout_invariants(seam, length, gap):
     pitch = length + gap
     if length + LENGTH_TOL_MM < seam <= 2 * length + LENGTH_TOL_MM:   # two stitches cannot have a gap: rejected
@@ -321,10 +322,11 @@ def test_layout_invariants(seam, length, gap):
     assert all(s.length_mm == pytest.approx(length) for s in spans)
     pitches = [b.start_mm - a.start_mm for a, b in zip(spans, spans[1:])]
     assert max(pitches) - min(pitches) < 1e-6 * seam
-    # Nearest achievable pitch: moving one stitch more or less would be no closer.
+    # Nearest achievable pitch: moving one stitch more or less would be no closer. A layout is
+    # achievable when its gaps are gaps: longer than LENGTH_TOL_MM, as layout_stitches requires.
     n_gaps, used = len(pitches), pitches[0]
     for other in (n_gaps - 1, n_gaps + 1):
-        if other >= 1 and (seam - length) / other > length:
+        if other >= 1 and (seam - length) / other > length + LENGTH_TOL_MM:
             assert abs(used - pitch) <= abs((seam - length) / other - pitch) + 1e-9
 
 
