@@ -51,7 +51,7 @@ from cantools.database.namedsignalvalue import NamedSignalValue
 
 from canbus import ids
 from canbus.crc import Reject, Rejection, payload_crc, with_payload_crc
-from canbus.packer import LinearPacker, SignalPacker, TupleUnpacker, payload_codec
+from canbus.packer import LinearPacker, SignalPacker, TupleUnpacker, accepted_range, payload_codec
 from weldemu.errors import UserError
 
 DEFAULT_DBC_PATH = Path(__file__).resolve().parent.parent / "dbc" / "weld_cell.dbc"
@@ -234,20 +234,9 @@ def _crc_slice(message: Message) -> slice | None:
 def _ranges(message: Message) -> tuple[tuple[str, float, float, frozenset[int] | None], ...]:
     out = []
     for signal in message.signals:
-        slack = abs(signal.conversion.scale) * 1e-6
-        low = -float("inf") if signal.minimum is None else signal.minimum - slack
-        high = float("inf") if signal.maximum is None else signal.maximum + slack
         choices = frozenset(signal.choices) if signal.choices else None
-        out.append((signal.name, low, high, choices))
+        out.append((signal.name, *accepted_range(signal), choices))
     return tuple(out)
-
-
-def _typed_paths(message: Message, signal_names: Sequence[str], crc: slice | None) -> tuple[Callable, Callable]:
-    """``(values, pack)`` of ``message``'s typed paths (``canbus.packer.payload_codec``): ``values(msg)``
-    gives the signals of an accepted frame or ``None``; ``pack(values)`` the payload, CRC filled in, or
-    cantools' ``EncodeError``."""
-    codecs = payload_codec(message, signal_names, crc)
-    return codecs.fast.values, (codecs.pack if codecs.fast is not codecs.reference else codecs.reference.pack)
 
 
 class CellCodec:
@@ -271,10 +260,10 @@ class CellCodec:
         sp_signals = ([f"SP_J{j}" for j in range(1, ids.JOINT_COUNT + 1)]
                       + [f"SP_Ctrl{j}" for j in range(1, ids.JOINT_COUNT + 1)] + ["SP_Counter"])
         self._sp_signals = tuple(sp_signals)
-        self._sp_values, self._sp_pack = _typed_paths(sp, sp_signals, self._sp_crc)
+        self._sp_values, self._sp_pack = payload_codec(sp, sp_signals, self._sp_crc)
         sync = self.message("SYNC")
         self._sync_id = sync.frame_id
-        self._sync_values, self._sync_pack = _typed_paths(sync, ["SYNC_Counter"], None)
+        self._sync_values, self._sync_pack = payload_codec(sync, ["SYNC_Counter"], None)
         self._sync_id_set = frozenset((sync.frame_id,))
         self._df_packers: dict[int, LinearPacker] = {}   # by joint
         self._df_packs: dict[int, Callable[[Sequence[float]], bytes]] = {}   # by joint
@@ -286,7 +275,7 @@ class CellCodec:
             p = f"DF{joint}"
             packer = LinearPacker(df, [f"{p}_ActualPos", f"{p}_Statusword", f"{p}_Counter", f"{p}_FollowingError"])
             self._df_packers[joint] = packer
-            values, self._df_packs[joint] = _typed_paths(df, packer.signal_names, None)
+            values, self._df_packs[joint] = payload_codec(df, packer.signal_names, None)
             self._df_values[df.frame_id] = (joint, values)
             self._df_ids[joint] = df.frame_id
             self._df_joint_by_id[df.frame_id] = joint
@@ -295,10 +284,10 @@ class CellCodec:
         self._wps_id = wps.frame_id
         self._wps_id_set = frozenset((wps.frame_id,))
         self._wps_crc = self._by_name[wps.name].crc_slice
-        self._wps_values, self._wps_pack = _typed_paths(wps, WPS_STATUS_SIGNALS, self._wps_crc)
+        self._wps_values, self._wps_pack = payload_codec(wps, WPS_STATUS_SIGNALS, self._wps_crc)
         arc = self.message("ArcCommand")
         self._arc_id = arc.frame_id
-        _, self._arc_pack = _typed_paths(arc, ARC_COMMAND_SIGNALS, self._by_name[arc.name].crc_slice)
+        _, self._arc_pack = payload_codec(arc, ARC_COMMAND_SIGNALS, self._by_name[arc.name].crc_slice)
         fe = self.db.get_message_by_name("DriveFeedback1").get_signal_by_name("DF1_FollowingError")
         self._fe_limits_rad = (fe.minimum, fe.maximum)
 

@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import math
 import struct
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import NamedTuple
 
 from cantools.database import EncodeError
@@ -427,20 +427,17 @@ def c_payload_codec(message: Message, signal_names: Sequence[str], crc: slice | 
                           fields, signals)
 
 
-class PayloadCodecs(NamedTuple):
-    """A message's typed paths: ``fast`` (the C codec, else ``reference``) and ``reference``
-    (:class:`PythonPayloadCodec`), whose packer decides whatever ``fast.pack`` leaves (``None``)."""
-
-    fast: object
-    reference: PythonPayloadCodec
-
-    def pack(self, values: Sequence[float]) -> bytes:
-        """``reference.pack(values)``, by the fast path when it takes them."""
-        data = self.fast.pack(values)
-        return self.reference.pack(values) if data is None else data
-
-
-def payload_codec(message: Message, signal_names: Sequence[str], crc: slice | None) -> PayloadCodecs:
-    """The typed paths of ``message`` for ``signal_names`` (see :class:`PayloadCodecs`)."""
+def payload_codec(message: Message, signal_names: Sequence[str],
+                  crc: slice | None) -> tuple[Callable[[object], tuple | None], Callable[[Sequence[float]], bytes]]:
+    """``(values, pack)``, the typed paths of ``message`` for ``signal_names``: those of the C codec
+    where :func:`c_payload_codec` gives one, else :class:`PythonPayloadCodec`'s; the C ``pack`` hands
+    whatever it leaves (``None``) to the Python packer, which packs it or raises cantools' error."""
     reference = PythonPayloadCodec(message, signal_names, crc)
-    return PayloadCodecs(c_payload_codec(message, signal_names, crc) or reference, reference)
+    fast = c_payload_codec(message, signal_names, crc)
+    if fast is None:
+        return reference.values, reference.pack
+
+    def pack(values: Sequence[float]) -> bytes:
+        data = fast.pack(values)
+        return reference.pack(values) if data is None else data
+    return fast.values, pack
