@@ -27,6 +27,7 @@ Run: python benchmarks/bench_instructions.py [--program P] [--weld-s 2 5]
 from __future__ import annotations
 
 import argparse
+import os
 import re
 import shutil
 import subprocess
@@ -77,7 +78,10 @@ def _counted(program_path: str, weld_s: float, run: bool) -> tuple[int, int]:
     command = ["valgrind", "--tool=cachegrind", "--cache-sim=no", "--cachegrind-out-file=/dev/null",
                sys.executable, __file__, "--child", "run" if run else "preflight", "--program", program_path,
                "--weld-s", str(weld_s)]
-    done = subprocess.run(command, capture_output=True, text=True, check=False)
+    # valgrind counts every thread: one BLAS thread (no idle workers spinning), and a fixed hash seed
+    # (the same dict and set layouts in every run).
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "PYTHONHASHSEED": "0"}
+    done = subprocess.run(command, capture_output=True, text=True, check=False, env=env)
     refs = re.search(r"I\s+refs:\s+([\d,]+)", done.stderr)
     ticks = re.search(r"^ticks (\d+)$", done.stdout, re.MULTILINE)
     if done.returncode != 0 or refs is None or ticks is None:

@@ -173,6 +173,19 @@ class WpsStatusFrame(NamedTuple):
     wire_feed_m_min: float
 
 
+class ArcCommandFrame(NamedTuple):
+    """Decoded ArcCommand: the mode as its raw number, setpoints in A, V, m/min."""
+
+    mode: int
+    alive: int
+    current_a: float
+    voltage_v: float
+    wire_feed_m_min: float
+    crater_current_a: float
+    crater_voltage_v: float
+    crater_wire_feed_m_min: float
+
+
 WPS_STATUS_SIGNALS = ("Wps_State", "Wps_Counter", "Wps_ArcEstablished", "Wps_WireStick", "Wps_GasValve",
                       "Wps_Fault", "Wps_Current", "Wps_Voltage", "Wps_WireFeed")
 ARC_COMMAND_SIGNALS = ("ArcCmd_Mode", "ArcCmd_Alive", "ArcCmd_Current", "ArcCmd_Voltage", "ArcCmd_WireFeed",
@@ -305,7 +318,12 @@ class CellCodec:
         self._wps_values, self._wps_pack = payload_codec(wps, WPS_STATUS_SIGNALS, self._wps_crc)
         arc = self.message("ArcCommand")
         self._arc_id = arc.frame_id
-        _, self._arc_pack = payload_codec(arc, ARC_COMMAND_SIGNALS, self._by_name[arc.name].crc_slice)
+        self._arc_id_set = frozenset((arc.frame_id,))
+        self._arc_values, self._arc_pack = payload_codec(arc, ARC_COMMAND_SIGNALS, self._by_name[arc.name].crc_slice)
+        # Frame id -> its typed decoder: one that accepts a frame has checked all that ``check`` checks.
+        self._typed_values = {self._sp_id: self._sp_values, self._sync_id: self._sync_values,
+                              self._wps_id: self._wps_values, self._arc_id: self._arc_values,
+                              **{frame_id: values for frame_id, (_, values) in self._df_values.items()}}
         fe = self.db.get_message_by_name("DriveFeedback1").get_signal_by_name("DF1_FollowingError")
         self._fe_limits_rad = (fe.minimum, fe.maximum)
 
@@ -368,7 +386,11 @@ class CellCodec:
 
         Value ranges are checked by ``decode``, which needs the decoded values.
         """
-        # No decoding here: a receiver that goes on to decode pays for it once, in decode.
+        # A frame a typed decoder accepts passes (one C call); otherwise no decoding here: a receiver
+        # that goes on to decode pays for it once, in decode.
+        values = self._typed_values.get(msg.arbitration_id)
+        if values is not None and values(msg) is not None:
+            return None
         outcome = self._memo(msg)
         return self._check(msg) if outcome is None else outcome.check_rejection
 
@@ -543,6 +565,14 @@ class CellCodec:
             return WpsStatusFrame(*values)
         outcome = self._checked_outcome(msg, self._wps_id_set, "WpsStatus")
         return WpsStatusFrame(*(outcome.signals[name] for name in WPS_STATUS_SIGNALS))
+
+    def decode_arc_command(self, msg: can.Message) -> ArcCommandFrame:
+        """The ArcCommand in ``msg``; raises ``FrameRejected`` (id, length, CRC, range, value table)."""
+        values = self._arc_values(msg)
+        if values is not None:
+            return ArcCommandFrame(*values)
+        outcome = self._checked_outcome(msg, self._arc_id_set, "ArcCommand")
+        return ArcCommandFrame(*(outcome.signals[name] for name in ARC_COMMAND_SIGNALS))
 
     def encode_wps_status(self, state: int, counter: int, arc_established: int, wire_stick: int, gas_valve: int,
                           fault: int, current_a: float, voltage_v: float, wire_feed_m_min: float,

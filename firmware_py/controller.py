@@ -192,16 +192,22 @@ class Controller:
 
     # ---- 1. read -----------------------------------------------------------------------
     def _read_frames(self) -> None:
-        while (msg := self.bus.recv(timeout=0)) is not None:
-            self._on_frame(msg)
+        recv, on_frame = self.bus.recv, self._on_frame
+        while (msg := recv(timeout=0)) is not None:
+            on_frame(msg)
         if self._expect_feedback:
             expected = self._sync_counter
-            for j, counter in enumerate(self._feedback_counter):
+            counters, missed = self._feedback_counter, self._missed_in_row
+            if counters.count(expected) == len(counters):      # every drive answered: the usual tick
+                if any(missed):
+                    missed[:] = [0] * len(missed)
+                return
+            for j, counter in enumerate(counters):
                 if counter == expected:
-                    self._missed_in_row[j] = 0
+                    missed[j] = 0
                 else:
                     self.counters.missed_feedback += 1
-                    self._missed_in_row[j] += 1
+                    missed[j] += 1
 
     def _await_feedback(self) -> None:
         """Lockstep with external drives: wait (wall clock) for all six answers to this SYNC."""

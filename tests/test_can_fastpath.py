@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from canbus import ids
-from canbus.codec import CellCodec, FrameRejected
+from canbus.codec import ARC_COMMAND_SIGNALS, WPS_STATUS_SIGNALS, CellCodec, FrameRejected
 from canbus.crc import Reject, frame_crc
 from canbus.packer import TupleUnpacker
 
@@ -126,37 +126,54 @@ def test_decode_drive_feedback_equals_cantools(joint, raw_pos, word, counter, ra
                    expected[f"{p}_FollowingError"])
 
 
+TYPED_DECODERS = {"WpsStatus": ("decode_wps_status", WPS_STATUS_SIGNALS),
+                  "ArcCommand": ("decode_arc_command", ARC_COMMAND_SIGNALS)}
+
+
+@pytest.mark.parametrize("name", sorted(TYPED_DECODERS))
 @settings(max_examples=500, deadline=None)
-@given(st.binary(min_size=16, max_size=16), st.booleans())
-def test_decode_wps_status_equals_reference(payload, fix_crc):
+@given(data=st.data(), fix_crc=st.booleans())
+def test_typed_decode_equals_reference(name, data, fix_crc):
     """Random payloads (CRC made valid or not): the typed decode accepts exactly what the reference
     accepts, with cantools' values, and otherwise raises the reference's reason."""
-    message = CODEC.message("WpsStatus")
+    message = CODEC.message(name)
+    method, signal_names = TYPED_DECODERS[name]
+    payload = data.draw(st.binary(min_size=message.length, max_size=message.length))
     if fix_crc:
         payload = with_valid_crc(message, payload)
     reason, expected = reference_decode(message, payload)
+    decode = getattr(CellCodec(), method)
     if reason is None:
-        got = CellCodec().decode_wps_status(frame(message, payload))
-        assert got == tuple(expected[name] for name in ("Wps_State", "Wps_Counter", "Wps_ArcEstablished",
-                                                       "Wps_WireStick", "Wps_GasValve", "Wps_Fault",
-                                                       "Wps_Current", "Wps_Voltage", "Wps_WireFeed"))
+        got = decode(frame(message, payload))
+        assert got == tuple(expected[n] for n in signal_names)
+        assert [type(v) for v in got] == [type(expected[n]) for n in signal_names]
     else:
         with pytest.raises(FrameRejected) as info:
-            CellCodec().decode_wps_status(frame(message, payload))
+            decode(frame(message, payload))
         assert info.value.rejection.reason is reason
 
 
-def test_decode_wps_status_rejects_other_frames_with_the_general_reasons():
-    good = CODEC.encode("WpsStatus", {"Wps_State": 3, "Wps_Counter": 1, "Wps_ArcEstablished": 1,
-                                      "Wps_WireStick": 0, "Wps_GasValve": 1, "Wps_Fault": 0, "Wps_Current": 180.0,
-                                      "Wps_Voltage": 22.0, "Wps_WireFeed": 6.5})
-    assert CODEC.decode_wps_status(good).state == 3
+GOOD_SIGNALS = {
+    "WpsStatus": {"Wps_State": 3, "Wps_Counter": 1, "Wps_ArcEstablished": 1, "Wps_WireStick": 0, "Wps_GasValve": 1,
+                  "Wps_Fault": 0, "Wps_Current": 180.0, "Wps_Voltage": 22.0, "Wps_WireFeed": 6.5},
+    "ArcCommand": {"ArcCmd_Mode": 2, "ArcCmd_Alive": 9, "ArcCmd_Current": 180.0, "ArcCmd_Voltage": 22.0,
+                   "ArcCmd_WireFeed": 6.5, "ArcCmd_CraterCurrent": 120.0, "ArcCmd_CraterVoltage": 19.5,
+                   "ArcCmd_CraterWireFeed": 4.0},
+}
+
+
+@pytest.mark.parametrize("name", sorted(TYPED_DECODERS))
+def test_typed_decode_rejects_other_frames_with_the_general_reasons(name):
+    method, signal_names = TYPED_DECODERS[name]
+    decode = getattr(CODEC, method)
+    good = CODEC.encode(name, GOOD_SIGNALS[name])
+    assert decode(good) == tuple(GOOD_SIGNALS[name][n] for n in signal_names)
     short = can.Message(arbitration_id=good.arbitration_id, data=good.data[:8], is_extended_id=False, is_fd=True)
     extended = can.Message(arbitration_id=good.arbitration_id, data=good.data, is_extended_id=True, is_fd=True)
     other = CODEC.encode("SYNC", {"SYNC_Counter": 1})
     for msg, reason in ((short, Reject.LENGTH), (extended, Reject.UNKNOWN_ID), (other, Reject.UNKNOWN_ID)):
         with pytest.raises(FrameRejected) as info:
-            CODEC.decode_wps_status(msg)
+            decode(msg)
         assert info.value.rejection.reason is reason
 
 

@@ -188,6 +188,19 @@ def test_silent_drive_stops_the_cell_with_the_arc_off(tmp_path):
     _arc_off_within_one_tick(run, last_answer + 10 * TICK_S)
 
 
+def test_drive_silences_shorter_than_the_loss_limit_are_counted_and_do_not_stop_the_cell(tmp_path):
+    # Ten one-tick silences of drive 3, 50 ms apart (off the tick grid, so each covers exactly one
+    # SYNC): more than FEEDBACK_LOSS_TICKS in all, but never two in a row.
+    drops = [arg for k in range(10) for arg in ("--inject", f"drive3:drop@{1.2005 + 0.05 * k:.4f}+0.001")]
+    run = run_program(tmp_path, write_program(tmp_path, length_mm=20.0), *drops)
+    assert (run.exit_code, run.report["result"], run.report["fault"]) == (0, "ok", None)
+    assert run.report["missed_feedback"] == 10
+    answered = {round(t, 6) for t, _ in run.of("DriveFeedback3")}
+    first = min(answered)
+    unanswered = [t for t, _ in run.of("SYNC") if t > first and round(t, 6) not in answered]
+    assert len(unanswered) == 10 and np.diff(unanswered) == pytest.approx([0.05] * 9, abs=1e-9)
+
+
 def test_arc_loss_restarts_with_overlap(tmp_path):
     extra = "[arc.loss]\nmode = \"restart\"\noverlap_mm = 3.0\n"
     run = run_program(tmp_path, write_program(tmp_path, extra, length_mm=20.0), "--inject", "wps:arc_loss@2.0s")

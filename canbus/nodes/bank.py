@@ -91,6 +91,7 @@ class DriveBank:
         self._sync_timeout_s = cfg.sync_timeout_s
         self._setpoint_timeout_s = cfg.setpoint_timeout_s
         self._df_ids = tuple(codec.frame_id(f"DriveFeedback{d.joint}") for d in drives)
+        self._df_timestamps = (0.0,) * len(drives)     # as the Python drives: the bus stamps what it sends
         self._sp_id, self._sync_id = ids.JOINT_SETPOINTS_ID, ids.SYNC_ID
         self._heartbeat_id = ids.heartbeat_id(ids.CONTROLLER_NODE_ID)
         self._due_s = 0.0                       # the earliest SYNC or setpoint deadline
@@ -177,8 +178,7 @@ class DriveBank:
         payloads = self.core.sync(counter)
         if payloads is None:
             return False
-        self._feedback = feedback = [CellFrame.fd(frame_id, data, 0.0)
-                                     for frame_id, data in zip(self._df_ids, payloads)]
+        self._feedback = feedback = list(map(CellFrame.fd, self._df_ids, payloads, self._df_timestamps))
         self._pending += feedback
         self._sync_s = now_s
         self._due_s = min(due_s(now_s + self._sync_timeout_s), due_s(now_s + self._setpoint_timeout_s))

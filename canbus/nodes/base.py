@@ -25,7 +25,7 @@ from collections.abc import Callable, Iterable
 import can
 
 from canbus import ids
-from canbus.codec import CellCodec, FrameRejected, JointSetpointsFrame
+from canbus.codec import ArcCommandFrame, CellCodec, FrameRejected, JointSetpointsFrame
 from canbus.crc import Reject, Rejection
 from canbus.nodes.faults import FaultKind, FaultSpec
 from canbus.nodes.nmt import NmtCommand, NmtSlave
@@ -43,13 +43,13 @@ Signals = dict[str, object]
 class ReceivedFrame:
     """One received frame and the codec's verdicts on it, each worked out once (see the module docstring).
 
-    ``rejection`` is ``CellCodec.check``'s. ``signals`` and ``setpoints``
-    decode on first use; a receiver passes its ``rejected`` counter, which
+    ``rejection`` is ``CellCodec.check``'s. ``signals``, ``setpoints`` and
+    ``arc_command`` decode on first use; a receiver passes its ``rejected`` counter, which
     counts the frame if the decoder rejects it (the result is then ``None``).
     Decoded values are shared by the receivers: read only.
     """
 
-    __slots__ = ("msg", "codec", "frame_id", "rejection", "_signals", "_setpoints")
+    __slots__ = ("msg", "codec", "frame_id", "rejection", "_signals", "_setpoints", "_arc_command")
 
     def __init__(self, msg: can.Message, codec: CellCodec) -> None:
         self.msg = msg
@@ -58,6 +58,7 @@ class ReceivedFrame:
         self.rejection = codec.check(msg)
         self._signals: tuple[Signals | None, Rejection | None] | None = None
         self._setpoints: tuple[JointSetpointsFrame | None, Rejection | None] | None = None
+        self._arc_command: tuple[ArcCommandFrame | None, Rejection | None] | None = None
 
     def signals(self, rejected: collections.Counter[Reject]) -> Signals | None:
         """Raw signal values (``decode(msg, decode_choices=False)``); ``None`` if rejected."""
@@ -70,6 +71,12 @@ class ReceivedFrame:
         if self._setpoints is None:
             self._setpoints = _verdict(self.codec.decode_joint_setpoints, self.msg)
         return _counted(self._setpoints, rejected)
+
+    def arc_command(self, rejected: collections.Counter[Reject]) -> ArcCommandFrame | None:
+        """``decode_arc_command(msg)``; ``None`` if rejected."""
+        if self._arc_command is None:
+            self._arc_command = _verdict(self.codec.decode_arc_command, self.msg)
+        return _counted(self._arc_command, rejected)
 
 
 def _verdict(decode: Callable[[can.Message], object], msg: can.Message) -> tuple[object, Rejection | None]:

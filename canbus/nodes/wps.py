@@ -228,18 +228,16 @@ class WpsNode(CanNode):
     def _on_arc_command(self, frame: ReceivedFrame, now_s: float) -> None:
         if not self.nmt.operational:
             return
-        signals = frame.signals(self.rejected)
-        if signals is None:
+        cmd = frame.arc_command(self.rejected)
+        if cmd is None:
             return
-        rejection = self._alive.check(int(signals["ArcCmd_Alive"]))
+        rejection = self._alive.check(int(cmd.alive))
         if rejection is not None:
             self.rejected[rejection.reason] += 1
             return
         self.command = ArcCommand(
-            ArcMode(int(signals["ArcCmd_Mode"])), float(signals["ArcCmd_Current"]),
-            float(signals["ArcCmd_Voltage"]), float(signals["ArcCmd_WireFeed"]),
-            float(signals["ArcCmd_CraterCurrent"]), float(signals["ArcCmd_CraterVoltage"]),
-            float(signals["ArcCmd_CraterWireFeed"]))
+            ArcMode(int(cmd.mode)), float(cmd.current_a), float(cmd.voltage_v), float(cmd.wire_feed_m_min),
+            float(cmd.crater_current_a), float(cmd.crater_voltage_v), float(cmd.crater_wire_feed_m_min))
         self._fresh_s = now_s
         self._watchdog_due_s = due_s(now_s + self.config.watchdog_timeout_s)
 
