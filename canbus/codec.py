@@ -560,19 +560,22 @@ class CellCodec:
 
     def decode_wps_status(self, msg: can.Message) -> WpsStatusFrame:
         """The WpsStatus in ``msg``; raises ``FrameRejected`` (id, length, CRC, range, value table)."""
-        values = self._wps_values(msg)
-        if values is not None:
-            return WpsStatusFrame(*values)
-        outcome = self._checked_outcome(msg, self._wps_id_set, "WpsStatus")
-        return WpsStatusFrame(*(outcome.signals[name] for name in WPS_STATUS_SIGNALS))
+        return WpsStatusFrame(*self._typed(msg, self._wps_values, self._wps_id_set, "WpsStatus", WPS_STATUS_SIGNALS))
 
     def decode_arc_command(self, msg: can.Message) -> ArcCommandFrame:
         """The ArcCommand in ``msg``; raises ``FrameRejected`` (id, length, CRC, range, value table)."""
-        values = self._arc_values(msg)
-        if values is not None:
-            return ArcCommandFrame(*values)
-        outcome = self._checked_outcome(msg, self._arc_id_set, "ArcCommand")
-        return ArcCommandFrame(*(outcome.signals[name] for name in ARC_COMMAND_SIGNALS))
+        return ArcCommandFrame(*self._typed(msg, self._arc_values, self._arc_id_set, "ArcCommand",
+                                            ARC_COMMAND_SIGNALS))
+
+    def _typed(self, msg: can.Message, values: Callable[[can.Message], tuple | None], wanted: frozenset[int],
+               what: str, signal_names: Sequence[str]) -> tuple:
+        """``values(msg)``, the typed decoder's fields; for a frame it refuses, the general path's
+        (which raises ``FrameRejected`` naming the reason)."""
+        fields = values(msg)
+        if fields is None:
+            outcome = self._checked_outcome(msg, wanted, what)
+            fields = tuple(outcome.signals[name] for name in signal_names)
+        return fields
 
     def encode_wps_status(self, state: int, counter: int, arc_established: int, wire_stick: int, gas_valve: int,
                           fault: int, current_a: float, voltage_v: float, wire_feed_m_min: float,
