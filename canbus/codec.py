@@ -488,6 +488,16 @@ class CellCodec:
             raise FrameRejected(outcome.rejection)
         return outcome
 
+    def _typed(self, msg: can.Message, values: Callable[[can.Message], tuple | None], wanted: frozenset[int],
+               what: str, signal_names: Sequence[str]) -> tuple:
+        """``values(msg)``, the typed decoder's fields; for a frame it refuses, the general path's
+        (which raises ``FrameRejected`` naming the reason)."""
+        fields = values(msg)
+        if fields is None:
+            outcome = self._checked_outcome(msg, wanted, what)
+            fields = tuple(outcome.signals[name] for name in signal_names)
+        return fields
+
     # -- fast tick paths ------------------------------------------------
     def encode_joint_setpoints(self, positions_rad: Sequence[float], ctrl: Sequence[int], counter: int,
                                timestamp: float = 0.0) -> can.Message:
@@ -504,18 +514,12 @@ class CellCodec:
 
     def decode_sync(self, msg: can.Message) -> int:
         """The SYNC_Counter of the SYNC in ``msg``; raises ``FrameRejected`` (id, length, range)."""
-        values = self._sync_values(msg)
-        if values is None:   # rejected, or not a SYNC: the general path names the reason
-            return self._checked_outcome(msg, self._sync_id_set, "SYNC").signals["SYNC_Counter"]
-        return values[0]
+        return self._typed(msg, self._sync_values, self._sync_id_set, "SYNC", ("SYNC_Counter",))[0]
 
     def decode_joint_setpoints(self, msg: can.Message) -> JointSetpointsFrame:
         """The JointSetpoints in ``msg``; raises ``FrameRejected`` (id, length, CRC, range)."""
         # No memo here: in lockstep the six drives share one decode per frame (nodes.base.ReceivedFrame).
-        values = self._sp_values(msg)
-        if values is None:   # rejected, or not a JointSetpoints frame: the general path names the reason
-            outcome = self._checked_outcome(msg, self._sp_id_set, "JointSetpoints")
-            values = tuple(outcome.signals[name] for name in self._sp_signals)
+        values = self._typed(msg, self._sp_values, self._sp_id_set, "JointSetpoints", self._sp_signals)
         n = ids.JOINT_COUNT
         return JointSetpointsFrame(values[:n], values[n:2 * n], values[2 * n])
 
@@ -566,16 +570,6 @@ class CellCodec:
         """The ArcCommand in ``msg``; raises ``FrameRejected`` (id, length, CRC, range, value table)."""
         return ArcCommandFrame(*self._typed(msg, self._arc_values, self._arc_id_set, "ArcCommand",
                                             ARC_COMMAND_SIGNALS))
-
-    def _typed(self, msg: can.Message, values: Callable[[can.Message], tuple | None], wanted: frozenset[int],
-               what: str, signal_names: Sequence[str]) -> tuple:
-        """``values(msg)``, the typed decoder's fields; for a frame it refuses, the general path's
-        (which raises ``FrameRejected`` naming the reason)."""
-        fields = values(msg)
-        if fields is None:
-            outcome = self._checked_outcome(msg, wanted, what)
-            fields = tuple(outcome.signals[name] for name in signal_names)
-        return fields
 
     def encode_wps_status(self, state: int, counter: int, arc_established: int, wire_stick: int, gas_valve: int,
                           fault: int, current_a: float, voltage_v: float, wire_feed_m_min: float,
