@@ -55,3 +55,44 @@ def test_an_installed_codec_finds_its_dbc(wheel_from_sdist, tmp_path):
     module_file, dbc_path, messages = done.stdout.split()
     assert Path(module_file).is_relative_to(site) and Path(dbc_path) == site / "canbus" / "weld_cell.dbc"
     assert int(messages) == len(cantools.database.load_file(DBC).messages)
+
+
+def _third_party_imports(package_dirs: list[Path]) -> dict[str, Path]:
+    """Top-level module -> one file importing it, for every non-stdlib, non-project import in the packages."""
+    import ast
+    own = {path.name for path in package_dirs}
+    found: dict[str, Path] = {}
+    for package in package_dirs:
+        for path in sorted(package.rglob("*.py")):
+            for node in ast.walk(ast.parse(path.read_text(), str(path))):
+                if isinstance(node, ast.Import):
+                    names = [alias.name for alias in node.names]
+                elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                    names = [node.module]
+                else:
+                    continue
+                for name in names:
+                    top = name.split(".")[0]
+                    if top not in sys.stdlib_module_names and top not in own:
+                        found.setdefault(top, path)
+    return found
+
+
+def test_every_third_party_import_is_a_declared_dependency():
+    """A module the installed packages import must come from a distribution pyproject.toml asks for
+    (scipy was imported by the seam geometry without being declared until 2026-12-18)."""
+    import importlib.metadata
+    import re
+    import tomllib
+    project = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]
+    declared = {re.split(r"[<>=!~\[; ]", requirement, maxsplit=1)[0].lower().replace("_", "-")
+                for requirement in project["dependencies"]}
+    distributions = importlib.metadata.packages_distributions()
+    imports = _third_party_imports([REPO / name for name in ("firmware_py", "canbus", "weldemu")])
+    assert imports, "no third-party import found: the scan is broken"
+    undeclared = {}
+    for module, path in imports.items():
+        providers = {d.lower().replace("_", "-") for d in distributions.get(module, [module])}
+        if not providers & declared:
+            undeclared[module] = str(path.relative_to(REPO))
+    assert not undeclared, f"imported but not in [project] dependencies: {undeclared}"
