@@ -548,6 +548,15 @@ class CellCodec:
         """The DriveFeedback<n> in ``msg``; raises ``FrameRejected`` (id, length, range)."""
         return DriveFeedbackFrame(*self.drive_feedback_fields(msg))
 
+    def drive_feedback_decoders(self) -> dict[int, tuple[int, Callable[[can.Message], tuple | None]]]:
+        """Frame id -> (joint, typed decoder) of the DriveFeedback<n> messages, for a per-frame loop.
+
+        The decoder returns (actual position rad, statusword, counter, following error rad) for a
+        frame that passes every check, else ``None``: :meth:`drive_feedback_fields` then names the
+        rejection.
+        """
+        return dict(self._df_values)
+
     def drive_feedback_fields(self, msg: can.Message) -> tuple[int, float, int, int, float]:
         """:meth:`decode_drive_feedback`'s fields as a plain tuple (the controller's per-frame call)."""
         fast = self._df_values.get(msg.arbitration_id)

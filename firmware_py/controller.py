@@ -93,7 +93,7 @@ class Controller:
         self.feedback_timeout_s = feedback_timeout_s
         self.heartbeat_timeout_s = heartbeat_timeout_s
         self.sequencer = CellSequencer(plan)
-        self.inputs = CellInputs(actual_rad=plan.q_home_rad.copy())
+        self.inputs = CellInputs(actual_rad=plan.q_home_rad.tolist())
         self.wps = WpsView()
         self.counters = LoopCounters()
         tick_s = plan.program.motion.tick_s
@@ -131,6 +131,7 @@ class Controller:
             elif message.name.startswith("Heartbeat_") and message.name != "Heartbeat_Controller":
                 self._frame_kinds[message.name] = _HEARTBEAT
         self._choice_names: dict[tuple[str, str], dict[int, str]] = {}
+        self._feedback_decoders = self.codec.drive_feedback_decoders()
 
     # ---- public ----------------------------------------------------------------------
     def now_s(self) -> float:
@@ -192,9 +193,9 @@ class Controller:
 
     # ---- 1. read -----------------------------------------------------------------------
     def _read_frames(self) -> None:
-        recv, on_frame = self.bus.recv, self._on_frame
+        recv, take = self.bus.recv, self._take
         while (msg := recv(timeout=0)) is not None:
-            on_frame(msg)
+            take(msg)
         if self._expect_feedback:
             expected = self._sync_counter
             counters, missed = self._feedback_counter, self._missed_in_row
@@ -219,19 +220,28 @@ class Controller:
                 return
             msg = self.bus.recv(timeout=remaining)
             if msg is not None:
-                self._on_frame(msg)
+                self._take(msg)
 
     def _reject(self, reason: Reject) -> None:
         key = reason.name.lower()
         self.counters.rejected[key] = self.counters.rejected.get(key, 0) + 1
 
-    def _on_frame(self, msg: can.Message) -> None:
+    def _take(self, msg: can.Message) -> None:
+        """One received frame: DriveFeedback through its typed decoder, anything else (or a refused
+        DriveFeedback, whose rejection is then named) through :meth:`_on_frame`."""
         if self.recorder is not None:
             self.recorder.on_message_received(msg)
+        typed = self._feedback_decoders.get(msg.arbitration_id)
+        if typed is not None and (fields := typed[1](msg)) is not None:
+            self._on_feedback(typed[0], *fields)
+        else:
+            self._on_frame(msg)
+
+    def _on_frame(self, msg: can.Message) -> None:
         frame_id = msg.arbitration_id
         try:
             if _FEEDBACK_FIRST <= frame_id <= _FEEDBACK_LAST and not msg.is_extended_id:
-                self._on_feedback(msg)
+                self._on_feedback(*self.codec.drive_feedback_fields(msg))
                 return
             if frame_id == self._wps_status_id and not msg.is_extended_id:
                 self._on_wps(self.codec.decode_wps_status(msg))
@@ -249,8 +259,8 @@ class Controller:
             if self.inputs.nodes_missing:
                 self.inputs.nodes_missing = tuple(n for n, i in self._node_ids if i not in seen)
 
-    def _on_feedback(self, msg: can.Message) -> None:
-        joint, actual_pos_rad, statusword, counter, following_error_rad = self.codec.drive_feedback_fields(msg)
+    def _on_feedback(self, joint: int, actual_pos_rad: float, statusword: int, counter: int,
+                     following_error_rad: float) -> None:
         if self._expect_feedback and counter != self._sync_counter:
             self._reject(Reject.COUNTER_STALE)   # not the answer to the last SYNC: late or replayed
             return

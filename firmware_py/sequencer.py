@@ -38,6 +38,10 @@ JOINT_MOVE_SPEED_SCALE = 0.5   # air moves in joint space at half the joints' ra
 
 
 class CellState(enum.Enum):
+    # Members compare by identity, so identity hashing agrees with equality; Enum's own
+    # hash (of the name) is a Python call per lookup, the per-tick handler dispatch's.
+    __hash__ = object.__hash__
+
     IDLE = "IDLE"
     ENABLE = "ENABLE"
     MOVE_TO_START = "MOVE_TO_START"
@@ -54,7 +58,7 @@ class CellInputs:
     """What the controller read from the bus this tick."""
 
     statuswords: list[int] = field(default_factory=lambda: [0] * 6)
-    actual_rad: Array = field(default_factory=lambda: np.zeros(6))
+    actual_rad: list[float] = field(default_factory=lambda: [0.0] * 6)   # plain floats: set per frame
     arc: ArcFeedback = ArcFeedback()
     feed_hold: bool = False
     nodes_missing: tuple[str, ...] = ()      # nodes not heard from yet (boot-up/heartbeat)
@@ -164,7 +168,7 @@ class CellSequencer:
     def _tick_idle(self, inputs: CellInputs) -> None:
         """Wait for every node's boot-up or heartbeat (CANopen NMT master), then start them."""
         self.out.ctrl = int(CTRL_SHUTDOWN)
-        self.out.q_rad = inputs.actual_rad.tolist()
+        self.out.q_rad = list(inputs.actual_rad)
         if not inputs.nodes_missing:
             self.out.nmt_start = True
             self._goto(CellState.ENABLE)
@@ -175,7 +179,7 @@ class CellSequencer:
     def _tick_enable(self, inputs: CellInputs) -> None:
         out = self.out
         out.nmt_start = False
-        out.q_rad = inputs.actual_rad.tolist()     # hold where the drives are: no jump on enable
+        out.q_rad = list(inputs.actual_rad)     # hold where the drives are: no jump on enable
         words = inputs.statuswords
         if all(w & Status.OPERATION_ENABLED for w in words):
             self._start_move(inputs.actual_rad, self.plan.passes[0].q_start, CellState.MOVE_TO_START)

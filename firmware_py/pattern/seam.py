@@ -77,6 +77,9 @@ class Seam:
         self._seg_rotvec = Rotation.from_matrix(rel).as_rotvec()
         # Segments whose two teach orientations are equal: rotation() is the constant matrix.
         self._seg_turns = [bool(np.any(w)) for w in self._seg_rotvec]
+        # (rotation, groove frame) rows of each segment that does not turn: constant along it.
+        self._straight_rows = [None if turns else (rot, self._groove_rows(i, rot))
+                               for i, (rot, turns) in enumerate(zip(self._rot_rows, self._seg_turns))]
         self._slerp = Slerp(self._cum_mm, Rotation.from_matrix(self._rot))
         # _locate of the last arc length: a tick asks for the same s several times.
         self._located_s_mm = math.nan
@@ -172,7 +175,14 @@ class Seam:
     def rotation_and_groove_rows(self, s_mm: float) -> tuple[Rows3, Rows3]:
         """:meth:`rotation_and_groove_frame` as rows of plain floats (the per-tick path)."""
         i, _ = self._locate(s_mm)
-        rot = self._rot_rows[i] if not self._seg_turns[i] else self.rotation(s_mm).tolist()
+        straight = self._straight_rows[i]
+        if straight is not None:
+            return straight
+        rot = self.rotation(s_mm).tolist()
+        return rot, self._groove_rows(i, rot)
+
+    def _groove_rows(self, i: int, rot: Rows3) -> Rows3:
+        """The groove frame of segment ``i`` for tool orientation ``rot`` (see :meth:`rotation_and_groove_frame`)."""
         x0, x1, x2 = self._dir_rows[i]
         (_, _, a0), (_, _, a1), (_, _, a2) = rot
         for c0, c1, c2 in ((-a0, -a1, -a2), (0.0, 0.0, 1.0), (1.0, 0.0, 0.0)):
@@ -183,10 +193,9 @@ class Seam:
                 z0, z1, z2 = z0 / norm, z1 / norm, z2 / norm
                 break
         # y = z x x
-        frame = ((x0, z1 * x2 - z2 * x1, z0),
-                 (x1, z2 * x0 - z0 * x2, z1),
-                 (x2, z0 * x1 - z1 * x0, z2))
-        return rot, frame
+        return ((x0, z1 * x2 - z2 * x1, z0),
+                (x1, z2 * x0 - z0 * x2, z1),
+                (x2, z0 * x1 - z1 * x0, z2))
 
 
 @dataclass(frozen=True)

@@ -35,6 +35,9 @@ LENGTH_TOL_MM = 1e-6
 
 
 class StitchState(Enum):
+    # Identity hashing, as firmware_py.sequencer.CellState: the per-tick handler lookup.
+    __hash__ = object.__hash__
+
     APPROACH = "approach"                  # descend from the approach lift to the stitch start
     PREFLOW = "preflow"                    # gas only
     ARC_START = "arc_start"                # ARC_ON, waiting for arc established
