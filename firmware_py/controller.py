@@ -21,7 +21,7 @@ timestamps are the loop's clock: emulated seconds in lockstep.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import can
@@ -131,7 +131,9 @@ class Controller:
             elif message.name.startswith("Heartbeat_") and message.name != "Heartbeat_Controller":
                 self._frame_kinds[message.name] = _HEARTBEAT
         self._choice_names: dict[tuple[str, str], dict[int, str]] = {}
-        self._feedback_decoders = self.codec.drive_feedback_decoders()
+        # DriveFeedback frame id -> (joint index 0..5, typed decoder).
+        self._feedback_decoders = {frame_id: (joint - 1, decode)
+                                   for frame_id, (joint, decode) in self.codec.drive_feedback_decoders().items()}
 
     # ---- public ----------------------------------------------------------------------
     def now_s(self) -> float:
@@ -193,9 +195,7 @@ class Controller:
 
     # ---- 1. read -----------------------------------------------------------------------
     def _read_frames(self) -> None:
-        recv, take = self.bus.recv, self._take
-        while (msg := recv(timeout=0)) is not None:
-            take(msg)
+        self._take(self.bus.recv(timeout=0))
         if self._expect_feedback:
             expected = self._sync_counter
             counters, missed = self._feedback_counter, self._missed_in_row
@@ -218,30 +218,34 @@ class Controller:
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 return
-            msg = self.bus.recv(timeout=remaining)
-            if msg is not None:
-                self._take(msg)
+            self._take(self.bus.recv(timeout=remaining))
 
     def _reject(self, reason: Reject) -> None:
         key = reason.name.lower()
         self.counters.rejected[key] = self.counters.rejected.get(key, 0) + 1
 
-    def _take(self, msg: can.Message) -> None:
-        """One received frame: DriveFeedback through its typed decoder, anything else (or a refused
-        DriveFeedback, whose rejection is then named) through :meth:`_on_frame`."""
-        if self.recorder is not None:
-            self.recorder.on_message_received(msg)
-        typed = self._feedback_decoders.get(msg.arbitration_id)
-        if typed is not None and (fields := typed[1](msg)) is not None:
-            self._on_feedback(typed[0], *fields)
-        else:
-            self._on_frame(msg)
+    def _take(self, msg: can.Message | None) -> None:
+        """``msg`` (``None``: nothing) and every frame waiting behind it: DriveFeedback through its
+        typed decoder, anything else (or a refused DriveFeedback, whose rejection is then named)
+        through :meth:`_on_frame`."""
+        recv, recorder, decoders = self.bus.recv, self.recorder, self._feedback_decoders
+        on_feedback, on_frame = self._on_feedback, self._on_frame
+        while msg is not None:
+            if recorder is not None:
+                recorder.on_message_received(msg)
+            typed = decoders.get(msg.arbitration_id)
+            if typed is not None and (fields := typed[1](msg)) is not None:
+                on_feedback(typed[0], fields)
+            else:
+                on_frame(msg)
+            msg = recv(timeout=0)
 
     def _on_frame(self, msg: can.Message) -> None:
         frame_id = msg.arbitration_id
         try:
             if _FEEDBACK_FIRST <= frame_id <= _FEEDBACK_LAST and not msg.is_extended_id:
-                self._on_feedback(*self.codec.drive_feedback_fields(msg))
+                joint, *fields = self.codec.drive_feedback_fields(msg)
+                self._on_feedback(joint - 1, fields)
                 return
             if frame_id == self._wps_status_id and not msg.is_extended_id:
                 self._on_wps(self.codec.decode_wps_status(msg))
@@ -259,12 +263,12 @@ class Controller:
             if self.inputs.nodes_missing:
                 self.inputs.nodes_missing = tuple(n for n, i in self._node_ids if i not in seen)
 
-    def _on_feedback(self, joint: int, actual_pos_rad: float, statusword: int, counter: int,
-                     following_error_rad: float) -> None:
-        if self._expect_feedback and counter != self._sync_counter:
+    def _on_feedback(self, j: int, fields: Sequence[float]) -> None:
+        """DriveFeedback of joint ``j + 1``: (actual position rad, statusword, counter, following error rad)."""
+        actual_pos_rad, statusword, counter, following_error_rad = fields
+        if counter != self._sync_counter and self._expect_feedback:
             self._reject(Reject.COUNTER_STALE)   # not the answer to the last SYNC: late or replayed
             return
-        j = joint - 1
         self._feedback_counter[j] = counter
         inputs = self.inputs
         inputs.statuswords[j] = statusword

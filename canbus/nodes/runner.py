@@ -137,12 +137,13 @@ class LockstepRunner:
         if bank is not None and not bank.engaged:
             bank.engage()
         while (msg := bus.recv(timeout=0)) is not None:
-            frame = None
-            receivers = self.receivers(msg)
             if (bank is not None and bank.engaged and not msg.is_extended_id
                     and (unbanked := self._unbanked_routes.get(msg.arbitration_id & STANDARD_ID_MASK)) is not None
                     and bank.take(msg, now_s)):
                 receivers = unbanked
+            else:
+                receivers = self.receivers(msg)
+            frame = None
             for node in receivers:
                 if frame is None or frame.codec is not node.codec:     # one, when the nodes share a codec
                     frame = ReceivedFrame(msg, node.codec)

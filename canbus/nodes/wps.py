@@ -159,8 +159,12 @@ class ArcCommand(NamedTuple):
     crater_wire_feed_m_min: float = 0.0
 
 
-def _lag(value: float, target: float, dt_s: float, tau_s: float) -> float:
-    return target if tau_s <= 0 else value + (1.0 - math.exp(-dt_s / tau_s)) * (target - value)
+_LAG_GAINS_KEPT = 64      # step lengths remembered (a lockstep tick has about 15 float spellings of its period)
+
+
+def _lag_gain(dt_s: float, tau_s: float) -> float | None:
+    """The share of the gap to its target a first-order lag closes in ``dt_s`` (``None``: tau 0, at once)."""
+    return None if tau_s <= 0 else 1.0 - math.exp(-dt_s / tau_s)
 
 
 class WpsNode(CanNode):
@@ -171,7 +175,7 @@ class WpsNode(CanNode):
                  "state", "fault", "wire_stick", "command", "current_a", "voltage_v", "wire_feed_m_min",
                  "ignition_attempts", "_rng", "_fresh_s", "_watchdog_due_s", "_entered_s", "_gas_on_s", "_physics_s",
                  "_ignition_ok", "_arc_current_a", "_arc_voltage_v", "_arc_losses_done", "_restrike_blocked",
-                 "_stuck_ends", "_status_counter", "_status_due_s", "_reported")
+                 "_stuck_ends", "_status_counter", "_status_due_s", "_reported", "_lag_gains")
 
     def __init__(self, codec: CellCodec, config: WpsConfig | None = None,
                  faults: Iterable[FaultSpec] = ()) -> None:
@@ -185,6 +189,7 @@ class WpsNode(CanNode):
         self._wire_stick = tuple(f for f in self.faults if f.kind is FaultKind.WIRE_STICK)
         self._gas_fault = tuple(f for f in self.faults if f.kind is FaultKind.GAS_FAULT)
         self._injects_faults = bool(self._arc_loss or self._gas_fault)     # checked at every poll
+        self._lag_gains: dict[float, tuple[float | None, ...]] = {}     # step length s -> the three lags' gains
         self._reset_application(0.0)
 
     # -- state ---------------------------------------------------------------
@@ -379,11 +384,19 @@ class WpsNode(CanNode):
         if 0.0 > dt:        # max(dt, 0.0) without the call
             dt = 0.0
         self._physics_s = now_s
-        cfg = self.config
+        gains = self._lag_gains.get(dt)
+        if gains is None:
+            if len(self._lag_gains) >= _LAG_GAINS_KEPT:
+                self._lag_gains.clear()
+            cfg = self.config
+            gains = self._lag_gains[dt] = tuple(_lag_gain(dt, tau) for tau in (
+                cfg.current_time_constant_s, cfg.voltage_time_constant_s, cfg.wire_time_constant_s))
+        current_gain, voltage_gain, wire_gain = gains
         current, voltage, wire = self._targets()
-        self.current_a = _lag(self.current_a, current, dt, cfg.current_time_constant_s)
-        self.voltage_v = _lag(self.voltage_v, voltage, dt, cfg.voltage_time_constant_s)
-        self.wire_feed_m_min = _lag(self.wire_feed_m_min, wire, dt, cfg.wire_time_constant_s)
+        self.current_a = current if current_gain is None else self.current_a + current_gain * (current - self.current_a)
+        self.voltage_v = voltage if voltage_gain is None else self.voltage_v + voltage_gain * (voltage - self.voltage_v)
+        self.wire_feed_m_min = (wire if wire_gain is None
+                                else self.wire_feed_m_min + wire_gain * (wire - self.wire_feed_m_min))
 
     def _measured(self, value: float, noise: float, low: float, high: float) -> float:
         if value == 0.0:
