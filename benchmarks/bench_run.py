@@ -4,6 +4,9 @@ Builds the run exactly as ``weldemu/commands/run.py`` does (pre-flight, a
 private python-can ``virtual`` bus, the six drives and the power source
 in-process in a ``LockstepRunner``, lockstep clock) and prints, from one run:
 
+* the interpreter (version, executable, compiler, libpython shared or
+  static): the same code runs the loop about 1.2x faster on Debian's
+  ``/usr/bin/python3.11`` than on a default pyenv build (docs/run_speed.md);
 * pre-flight wall time (s);
 * tick compute p50/p99/max (µs): the controller's own work per tick as
   ``Controller.tick`` measures it (read → sequencer/motion/weave/IK → send);
@@ -38,7 +41,9 @@ from __future__ import annotations
 
 import argparse
 import cProfile
+import platform
 import statistics
+import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -229,6 +234,20 @@ def _bus_floor(ticks: int = 5000, with_codec: bool = False) -> tuple[float, floa
     return statistics.median(durations) * 1e-3, statistics.fmean(durations) * 1e-3
 
 
+def interpreter() -> str:
+    """The Python running the benchmark: implementation, version, executable, compiler, and whether
+    libpython is a shared library mapped into the process or linked into the executable (builds of
+    one CPython version differ in speed: docs/run_speed.md)."""
+    try:
+        with open("/proc/self/maps", encoding="ascii", errors="replace") as maps:
+            mapped = sorted({line.split()[-1] for line in maps if "libpython" in line})
+        libpython = f"shared {mapped[0]}" if mapped else "linked into the executable"
+    except OSError:
+        libpython = "unknown"
+    return (f"{platform.python_implementation()} {platform.python_version()}  {sys.executable}  "
+            f"({platform.python_compiler()}; libpython {libpython})")
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--program", default=str(DEFAULT_PROGRAM))
@@ -272,6 +291,7 @@ def main() -> int:
     print(f"program            {Path(args.program).name}  result {report['result']}"
           f"{' (cut at --seconds)' if args.seconds is not None else ''}  final state {report['final_state']}"
           f"  fault {report['fault']}")
+    print(f"interpreter        {interpreter()}")
     print(f"ticks              {report['ticks']}  ({emulated_s:.2f} s emulated, {ctrl.wall_s:.2f} s wall)")
     print(f"pre-flight         {preflight_s:.2f} s")
     print(f"tick compute       p50 {compute['p50']:.1f} us  p99 {compute['p99']:.1f} us  max {compute['max']:.1f} us")

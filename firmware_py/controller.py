@@ -50,6 +50,8 @@ _STATUS_FOLLOWING_ERROR = int(ids.Status.FOLLOWING_ERROR)
 _STATUS_ALARMS = _STATUS_FAULT | _STATUS_FOLLOWING_ERROR
 _FEEDBACK_FIRST, _FEEDBACK_LAST = ids.drive_feedback_id(1), ids.drive_feedback_id(ids.JOINT_COUNT)
 _EMCY, _HEARTBEAT = "emcy", "heartbeat"
+# Module-level names for the per-tick code: an enum member looked up on its class costs 60-100 ns.
+_IDLE, _DONE, _FAULT = CellState.IDLE, CellState.DONE, CellState.FAULT
 # Power-source faults the weld sequence handles itself (retries, restart policy).
 SEQUENCE_HANDLED_WPS_FAULTS = ("IGNITION_FAILED", "ARC_LOST")
 
@@ -161,9 +163,10 @@ class Controller:
                 if progress is not None:
                     progress(self)
                 seq = self.sequencer
-                if seq.state is CellState.DONE:
+                state = seq.state
+                if state is _DONE:
                     break
-                if seq.state is CellState.FAULT:
+                if state is _FAULT:
                     self._drain_ticks += 1
                     if self._drain_ticks >= drain:
                         break
@@ -359,7 +362,7 @@ class Controller:
         self._transmit(codec.encode_joint_setpoints(out.q_rad, (out.ctrl,) * ids.JOINT_COUNT, k))
         self._transmit(codec.encode_sync(k))
         self._sync_counter = k
-        if self.sequencer.state is not CellState.IDLE:
+        if self.sequencer.state is not _IDLE:
             # From the NMT start on: the drives handle NMT before this SYNC (frames keep their
             # order on the bus) and answer it as operational nodes.
             self._expect_feedback = True

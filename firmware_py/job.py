@@ -20,6 +20,8 @@ from firmware_py.pattern.weave import WeaveGenerator
 from firmware_py.program import PassSettings, Program
 from firmware_py.torch import TorchPath
 
+_WELD = StitchState.WELD     # a global: an enum member looked up on its class costs ~5x more per tick
+
 
 @dataclass(frozen=True)
 class PassJob:
@@ -73,7 +75,7 @@ class PassRuntime:
         ``feed_scale`` (0..1) scales the carrier's travel on top of the
         weave's own robot-stop holds (0: feed hold).
         """
-        welding = self.sequencer.state is StitchState.WELD
+        welding = self.sequencer.state is _WELD
         share = self.torch.weave_step(welding, self._speed_mm_s * self._tick_s * self._feed)
         # The carrier's feed follows holds (robot-stop dwell, feed hold) at the
         # motion acceleration, never in one tick: a step from travel speed to 0

@@ -53,6 +53,13 @@ class CellState(enum.Enum):
     FAULT = "FAULT"
 
 
+# Module-level names for the per-tick code (as in canbus.nodes.wps): an enum member looked up on
+# its class costs 60-100 ns in CPython 3.11, a global 10 ns.
+_DONE, _FAULT = CellState.DONE, CellState.FAULT
+_STITCH_WELD, _STITCH_CRATER, _STITCH_FAULT = StitchState.WELD, StitchState.CRATER, StitchState.FAULT
+_MODE_ARC_ON, _MODE_CRATER = ArcMode.ARC_ON, ArcMode.CRATER
+
+
 @dataclass
 class CellInputs:
     """What the controller read from the bus this tick."""
@@ -108,7 +115,8 @@ class CellSequencer:
     # ---- public ----------------------------------------------------------------------
     @property
     def finished(self) -> bool:
-        return self.state in (CellState.DONE, CellState.FAULT)
+        state = self.state
+        return state is _DONE or state is _FAULT
 
     def abort(self, reason: str) -> None:
         """Fault now (E-stop, lost drive, SIGINT...): arc OFF and quick stop this very tick."""
@@ -156,7 +164,8 @@ class CellSequencer:
         """Advance one tick."""
         self._ticks_in_state += 1
         self._handlers[self.state](inputs)
-        if self.out.arc_mode in (ArcMode.ARC_ON, ArcMode.CRATER):
+        mode = self.out.arc_mode
+        if mode is _MODE_ARC_ON or mode is _MODE_CRATER:
             self.arc_on_ticks += 1
         return self.out
 
@@ -252,7 +261,7 @@ class CellSequencer:
         self._operator_hold(runtime.sequencer, cmd, inputs.feed_hold)
         self.stitch_state = cmd.state
         after = runtime.sequencer.state
-        if before is StitchState.WELD and after is StitchState.CRATER:     # a stitch ends in its crater
+        if before is _STITCH_WELD and after is _STITCH_CRATER:     # a stitch ends in its crater
             self.stitches_done += 1
         out = self.out
         out.arc_mode = cmd.mode
@@ -263,7 +272,7 @@ class CellSequencer:
         except UnreachablePoseError as exc:
             self.abort(f"ik_failed: {runtime.job.label} at {cmd.s_mm:.1f} mm: {exc}")
             return
-        if runtime.sequencer.state is StitchState.FAULT:
+        if runtime.sequencer.state is _STITCH_FAULT:
             self.abort(f"{runtime.sequencer.fault.value}: {runtime.job.label}")
             return
         if runtime.finished:
@@ -285,7 +294,7 @@ class CellSequencer:
         and the ``arc_off`` policy, after ``feed_hold_max_s`` for
         ``hold_arc``. Releasing the hold resumes (re-ignition by overlap).
         """
-        stopped_in_weld = seq.state is StitchState.WELD and cmd.speed_mm_s == 0.0
+        stopped_in_weld = seq.state is _STITCH_WELD and cmd.speed_mm_s == 0.0
         if self.stopping:
             if not self._stop_issued and (stopped_in_weld or seq.state is not StitchState.WELD):
                 seq.stop_at_crater(finish=True)

@@ -56,6 +56,12 @@ class StitchState(Enum):
     FAULT = "fault"
 
 
+# Module-level names for the per-tick code (as in canbus.nodes.wps): an enum member looked up on
+# its class costs 60-100 ns in CPython 3.11, a global 10 ns.
+_ARC_START, _WELD, _DONE, _FAULT = StitchState.ARC_START, StitchState.WELD, StitchState.DONE, StitchState.FAULT
+_MODE_ARC_ON = ArcMode.ARC_ON
+
+
 class SequenceFault(Enum):
     NONE = "none"
     IGNITION_FAILED = "ignition_failed"    # no arc after ignition_retries retries
@@ -385,7 +391,8 @@ class StitchSequencer:
 
     @property
     def finished(self) -> bool:
-        return self._state in (StitchState.DONE, StitchState.FAULT)
+        st = self._state
+        return st is _DONE or st is _FAULT
 
     def stop_at_crater(self, finish: bool) -> None:
         """Operator stop here: crater fill in place, arc off, burnback; then HOLD or the end.
@@ -452,10 +459,10 @@ class StitchSequencer:
         st = self._state
         if fb.power_source_fault:
             self._set_fault(SequenceFault.POWER_SOURCE)
-        elif st is StitchState.ARC_START and fb.arc_established:
+        elif st is _ARC_START and fb.arc_established:
             self._attempt = 0
             self._enter_weld()
-        elif st is StitchState.WELD and not fb.arc_established:
+        elif st is _WELD and not fb.arc_established:
             self._on_arc_lost()
         elif st is StitchState.ARC_END and not fb.arc_established:
             self._enter_burnback(self._n_burnback - self._ticks_in_state)
@@ -643,7 +650,7 @@ class StitchSequencer:
         if reset:
             self._reset_pending = False
         done = self._advance_move()
-        cmd = self._weld_command(ArcMode.ARC_ON, weave=self.weave_enabled, reset=reset)
+        cmd = self._weld_command(_MODE_ARC_ON, weave=self.weave_enabled, reset=reset)
         if done:
             self._enter_crater()
         return cmd
