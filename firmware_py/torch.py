@@ -32,6 +32,7 @@ from firmware_py.pattern.weave import WeaveGenerator
 Array = NDArray[np.float64]
 
 WEAVE_RAMP_S = 0.2
+_NO_OFFSET_MM = (0.0, 0.0, 0.0)
 
 
 class TorchPath:
@@ -45,7 +46,7 @@ class TorchPath:
         self._s_mm = start_s_mm
         self._ramp_step = tick_s / WEAVE_RAMP_S
         self._ramp = 0.0                       # envelope progress u in [0, 1]
-        self._offset_mm = [0.0, 0.0, 0.0]       # weave offset (mm, base frame) of this tick
+        self._offset_mm = _NO_OFFSET_MM          # weave offset (mm, base frame) of this tick
 
     def weave_step(self, welding: bool, ds_mm: float) -> float:
         """Advance the weave for a tick whose carrier would travel ``ds_mm``; returns the share allowed."""
@@ -54,11 +55,11 @@ class TorchPath:
         elif self._ramp > 0.0:
             self._ramp = max(0.0, self._ramp - self._ramp_step)
         else:
-            self._offset_mm = [0.0, 0.0, 0.0]
+            self._offset_mm = _NO_OFFSET_MM
             return 1.0
-        if not self.weave.weaving:     # a zero offset: no seam frame needed (step still applies a pending change)
-            self.weave.step(None, None, abs(ds_mm))
-            self._offset_mm = [0.0, 0.0, 0.0]
+        if not self.weave.weaving:     # a zero offset: no seam frame, no generator step
+            self.weave.apply_pending()
+            self._offset_mm = _NO_OFFSET_MM
             return 1.0
         out = self.weave.step(self.seam.tangent(self._s_mm), self.seam.rotation(self._s_mm)[:, 2], abs(ds_mm))
         u = self._ramp

@@ -114,12 +114,17 @@ class WeaveGenerator:
             self._switch()
         self._machine.reset()
 
+    def apply_pending(self) -> None:
+        """With weaving off there is no cycle to wait for: a requested change applies now (``step``
+        does this itself; for a caller that skips ``step`` while not weaving)."""
+        if self._pending is not None and self._cfg.shape is None:
+            self._switch()
+
     def step(self, tangent: ArrayLike, tool_z: ArrayLike, ds_mm: float = 0.0) -> WeaveOutput:
         """Advance one tick; returns the (reused) :class:`WeaveOutput`."""
         cfg, out, machine = self._cfg, self.out, self._machine
         if cfg.shape is None:
-            if self._pending is not None:        # weaving off: no cycle to wait for
-                self._switch()
+            self.apply_pending()
             out.offset_mm[:] = 0.0
             out.travel_scale, out.state = 1.0, WeaveState.MOVE
             return out
