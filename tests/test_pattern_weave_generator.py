@@ -69,6 +69,22 @@ def test_parameter_change_applies_at_the_next_cycle_boundary():
     assert gen.params.amplitude_mm == 4.0
 
 
+def test_apply_pending_switches_at_once_only_while_not_weaving():
+    """Without weave there is no cycle to wait for (the torch path calls ``apply_pending`` instead of
+    stepping); while weaving a change still waits for the cycle boundary."""
+    idle = WeaveGenerator(WeaveParams(), TICK_S, SPEED, trig=MathTrig())
+    idle.request_params(WeaveParams(pattern="sine", amplitude_mm=2.0, frequency_hz=2.0))
+    assert not idle.weaving
+    idle.apply_pending()
+    assert idle.weaving and idle.params.amplitude_mm == 2.0
+    weaving = WeaveGenerator(WeaveParams(pattern="sine", amplitude_mm=2.0, frequency_hz=2.0), TICK_S, SPEED,
+                             trig=MathTrig())
+    _offsets(weaving, 100)
+    weaving.request_params(WeaveParams(pattern="sine", amplitude_mm=4.0, frequency_hz=2.0))
+    weaving.apply_pending()
+    assert weaving.params.amplitude_mm == 2.0
+
+
 def test_pattern_none_is_zero_offset_and_free_travel():
     gen = WeaveGenerator(WeaveParams(), TICK_S, SPEED)
     out = gen.step(X, DOWN, DS)
