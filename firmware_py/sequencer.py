@@ -18,8 +18,7 @@ from __future__ import annotations
 import enum
 from dataclasses import dataclass, field, replace
 
-import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from canbus.ids import CTRL_ENABLE_OPERATION, CTRL_QUICK_STOP, CTRL_SHUTDOWN, CTRL_SWITCH_ON, Status
 from firmware_py.job import PassRuntime
@@ -29,8 +28,6 @@ from firmware_py.pattern.params import WeaveParams
 from firmware_py.pattern.stitch import ArcFeedback, ArcMode, StitchCommand, StitchSequencer, StitchState
 from firmware_py.preflight import FlightPlan
 from weldemu.errors import UserError
-
-Array = NDArray[np.float64]
 
 ENABLE_TIMEOUT_S = 1.0
 BOOT_TIMEOUT_S = 2.0             # > 1 heartbeat period of nodes already running
