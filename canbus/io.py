@@ -47,6 +47,7 @@ class FrameRecorder(can.Listener):
         self._pending: list[tuple[can.Message, bool, float | None]] | None = [] if deferred else None
         self.path = Path(path)
         self.count = 0
+        self.error: str | None = None     # why the log ended early (see abandon)
 
     def _write(self, msg: can.Message, is_rx: bool) -> None:
         timestamp = None if self._clock is None else self._clock()
@@ -80,9 +81,23 @@ class FrameRecorder(can.Listener):
         self._write(msg, is_rx=False)
 
     def stop(self) -> None:
-        """Write what is pending, flush and close the log file."""
-        self.write_pending()
-        self._writer.stop()
+        """Write what is pending, flush and close the log file (nothing after :meth:`abandon`)."""
+        if self.error is None:
+            self.write_pending()
+            self._writer.stop()
+
+    def abandon(self, error: str) -> None:
+        """Close after a failed write (a full disk): drop what is pending, keep what reached the file.
+
+        ``error`` says why (kept in :attr:`error`). Raises nothing; the file
+        ends at the last write the disk took."""
+        self.error = error
+        if self._pending is not None:
+            self._pending.clear()
+        try:
+            self._writer.stop()
+        except (OSError, ValueError):
+            pass
 
     def __enter__(self) -> FrameRecorder:
         return self

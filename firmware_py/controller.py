@@ -20,13 +20,16 @@ timestamps are the loop's clock: emulated seconds in lockstep.
 """
 from __future__ import annotations
 
+import math
 import time
+from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import can
 
 from canbus import ids
+from canbus.ids import ArcMode
 from canbus.codec import CellCodec, FrameRejected, WpsStatusFrame
 from canbus.crc import COUNTER_MODULO, AliveCounter, Reject, next_counter
 from canbus.io import FrameRecorder
@@ -41,7 +44,13 @@ ARC_PERIOD_S = 0.004
 HEARTBEAT_PERIOD_S = 0.1
 HEARTBEAT_TIMEOUT_S = 0.35         # 3.5 heartbeat periods (CiA 301 consumer time > producer time)
 FEEDBACK_LOSS_TICKS = 10          # consecutive SYNCs a drive may leave unanswered before the cell stops
+DEAD_NODE_TIMEOUT_S = 2.0          # lockstep, external nodes: wall time a drive may take to answer a SYNC
 FAULT_DRAIN_S = 0.1                # ticks kept running after a fault: OFF and quick stop delivered
+WPS_STATUS_PERIOD_S = 0.004        # the power source's status period (canbus.nodes.wps.WpsConfig)
+WPS_STATUS_TIMEOUT_S = 0.02        # 5 status periods without WpsStatus: the power source is silent
+UNCOMMANDED_ARC_GRACE_S = 0.02     # an arc reported this long after the OFF (beyond burnback) is foreign
+EMCY_RING = 100                    # EMCY records kept for the report (all are counted)
+AWAIT_POLL_S = 0.05                # lockstep, external nodes: how often a wait looks at stop requests
 NMT_OPERATIONAL = 5
 WPS_FAULT_STATE = "FAULT"
 # Plain ints: IntFlag arithmetic costs microseconds per tick.
@@ -52,6 +61,10 @@ _FEEDBACK_FIRST, _FEEDBACK_LAST = ids.drive_feedback_id(1), ids.drive_feedback_i
 _EMCY, _HEARTBEAT = "emcy", "heartbeat"
 # Module-level names for the per-tick code: an enum member looked up on its class costs 60-100 ns.
 _IDLE, _DONE, _FAULT = CellState.IDLE, CellState.DONE, CellState.FAULT
+# The states whose setpoints the enabled drives follow (ENABLE holds them at the drives' positions).
+_FOLLOWING_STATES = frozenset((CellState.MOVE_TO_START, CellState.WELD, CellState.MOVE_BETWEEN,
+                               CellState.INTERPASS_WAIT, CellState.HOME))
+_ARC_MODES = frozenset((int(ArcMode.ARC_ON), int(ArcMode.CRATER)))
 # Power-source faults the weld sequence handles itself (retries, restart policy).
 SEQUENCE_HANDLED_WPS_FAULTS = ("IGNITION_FAILED", "ARC_LOST")
 
@@ -73,8 +86,33 @@ class LoopCounters:
     ticks: int = 0
     missed_feedback: int = 0
     rejected: dict[str, int] = field(default_factory=dict)
-    emcy: list[dict[str, object]] = field(default_factory=list)
+    emcy: deque[dict[str, object]] = field(default_factory=lambda: deque(maxlen=EMCY_RING))
+    emcy_total: int = 0
+    emcy_counts: dict[str, int] = field(default_factory=dict)     # "<node> <code>" -> frames
     max_following_error_rad: float = 0.0
+    drain_errors: int = 0        # stages of drain ticks that failed (counted, passed over)
+
+
+class TickFailure(Exception):
+    """A part of the tick failed (the log writer, a node); ``fault`` is what the report calls it."""
+
+    def __init__(self, fault: str) -> None:
+        super().__init__(fault)
+        self.fault = fault
+
+
+def _describe(exc: BaseException) -> str:
+    text = str(exc).splitlines()[0] if str(exc) else ""
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
+def _failure_fault(exc: BaseException) -> str:
+    """The report's fault for an exception that ended the loop."""
+    if isinstance(exc, TickFailure):
+        return exc.fault
+    if isinstance(exc, KeyboardInterrupt):
+        return "sigint"
+    return f"internal_error: {_describe(exc)}"
 
 
 class Controller:
@@ -82,9 +120,8 @@ class Controller:
 
     def __init__(self, plan: FlightPlan, bus: can.BusABC, clock: TickClock, *, codec: CellCodec | None = None,
                  nodes: LockstepRunner | None = None, recorder: FrameRecorder | None = None,
-                 lockstep: bool = True, feedback_timeout_s: float = 0.05,
-                 node_clock: Callable[[], float] | None = None, channel_name: str | None = None,
-                 heartbeat_timeout_s: float = HEARTBEAT_TIMEOUT_S) -> None:
+                 lockstep: bool = True, feedback_timeout_s: float = DEAD_NODE_TIMEOUT_S,
+                 channel_name: str | None = None, heartbeat_timeout_s: float = HEARTBEAT_TIMEOUT_S) -> None:
         self.plan = plan
         self.bus = bus
         self.clock = clock
@@ -111,11 +148,22 @@ class Controller:
         self._feedback_counter = [-1] * ids.JOINT_COUNT
         self._missed_in_row = [0] * ids.JOINT_COUNT
         self._expect_feedback = False
-        self._node_clock = node_clock or self.now_s
         self._heartbeat_seen: dict[int, float] = {}
         self._wps_alive = AliveCounter()
+        self._wps_seen_s = math.inf       # when the last WpsStatus was read (inf: none yet)
+        self._arc_off_since_s = 0.0       # when the arc command last left ARC_ON/CRATER
+        self._arc_commanded = False       # the last ArcCommand sent was ARC_ON or CRATER
+        program = plan.program
+        # Beyond burnback the power source has no reason to report an arc the controller switched off.
+        self._foreign_arc_after_s = program.arc.burnback_s + UNCOMMANDED_ARC_GRACE_S
+        self.following_error_limit_rad = math.radians(program.motion.following_error_limit_deg)
+        self._sent_q_rad: list[float] = self.inputs.actual_rad[:]   # the setpoints of the last SYNC
         self._stop_request: str | None = None
         self._drain_ticks = 0
+        self.log_error: str | None = None
+        self.fault_at_s: float | None = None     # emulated time of the fault tick
+        self._nodes_dead = False
+        self._all_answered = False       # every drive answered the last SYNC (read this tick)
         capacity = 1 << 22
         self.compute = LatencyRecorder(capacity)
         self.lateness = LatencyRecorder(capacity)
@@ -154,33 +202,79 @@ class Controller:
         self.sequencer.request_stop()
 
     def run(self, progress: Callable[["Controller"], None] | None = None) -> None:
-        """Tick until DONE, or until ``FAULT_DRAIN_S`` after a fault."""
+        """Tick until DONE, or through the fail-safe drain after a fault (docs/controller.md).
+
+        Every way out of the loop but DONE goes through :meth:`_drain`: a
+        fault seen by the monitor or the sequencer, a stop request (signal,
+        E-stop), and any exception raised in a tick or in ``progress`` (it
+        becomes the fault, named). The drain sends ArcCommand OFF and quick
+        stop at once and keeps the cell ticking ``FAULT_DRAIN_S`` with every
+        stage guarded, so one failing part (a node, the log, the bus) cannot
+        keep the OFF from the others. ``run`` itself raises nothing.
+        """
         start = time.perf_counter()
-        drain = max(1, round(FAULT_DRAIN_S / self.tick_s))
         try:
-            while True:
-                self.tick()
-                if progress is not None:
-                    progress(self)
-                seq = self.sequencer
-                state = seq.state
-                if state is _DONE:
-                    break
-                if state is _FAULT:
-                    self._drain_ticks += 1
-                    if self._drain_ticks >= drain:
-                        break
-                self.lateness.add(self.clock.wait_next())
+            failed = False
+            try:
+                self._loop(progress)
+            except (Exception, KeyboardInterrupt) as exc:     # a bug or a dead part: the fault, named
+                self.sequencer.abort(_failure_fault(exc))
+                self.fault_at_s = self.now_s()
+                failed = True
+            if self.sequencer.state is _FAULT:
+                self._drain(progress, first_at_once=failed)
         finally:
             self.wall_s = time.perf_counter() - start
             if self.nodes is not None:
-                self.nodes.hand_back()      # the drive objects up to date for whoever inspects them
+                try:
+                    self.nodes.hand_back()      # the drive objects up to date for whoever inspects them
+                except Exception:               # noqa: BLE001 - a broken node has been reported already
+                    pass
+
+    def _loop(self, progress: Callable[["Controller"], None] | None) -> None:
+        """The normal ticks, up to DONE or the first FAULT tick."""
+        while True:
+            self.tick()
+            if progress is not None:
+                progress(self)
+            state = self.sequencer.state
+            if state is _DONE:
+                return
+            if state is _FAULT:
+                self._drain_ticks = 1
+                self.fault_at_s = self.now_s()
+                return
+            self.lateness.add(self.clock.wait_next())
+
+    def _drain(self, progress: Callable[["Controller"], None] | None, first_at_once: bool) -> None:
+        """The FAULT ticks after the fault: each stage of :meth:`tick` guarded (:meth:`_guarded_tick`).
+
+        ``first_at_once``: the fault tick broke off half done, so the first
+        drain tick goes out in the same period, without waiting."""
+        drain = max(1, round(FAULT_DRAIN_S / self.tick_s))
+        wait = not first_at_once
+        while self._drain_ticks < drain:
+            if wait:
+                try:
+                    self.lateness.add(self.clock.wait_next())
+                except Exception:               # noqa: BLE001 - keep draining on the clock we have
+                    pass
+            wait = True
+            self._guarded_tick()
+            if progress is not None:
+                try:
+                    progress(self)
+                except Exception:               # noqa: BLE001 - the console must not stop the drain
+                    pass
+            self._drain_ticks += 1
 
     def tick(self) -> None:
         """One cycle of the loop (see the module docstring).
 
         Compute time is the controller's own work (read to send); stepping
         the in-process nodes afterwards is the emulated bus's, not counted.
+        Exceptions of the log writer and of the nodes leave as
+        :class:`TickFailure` with the fault they mean.
         """
         started = time.perf_counter_ns()
         self._read_frames()
@@ -190,11 +284,61 @@ class Controller:
         self.compute.add(time.perf_counter_ns() - started)
         self.counters.ticks += 1
         if self.recorder is not None:     # the frame log is written after the tick's work
-            self.recorder.write_pending()
+            try:
+                self.recorder.write_pending()
+            except OSError as exc:
+                raise TickFailure(self._drop_log(exc)) from exc
         if self.nodes is not None:
-            self.nodes.step(self.now_s())
+            try:
+                self.nodes.step(self.now_s())
+            except Exception as exc:
+                raise TickFailure(f"node_error: {_describe(exc)}") from exc
         elif self.lockstep and self._expect_feedback:
             self._await_feedback()
+
+    def _guarded_tick(self) -> None:
+        """A drain tick: the stages of :meth:`tick`, each of whose failures is counted and passed over;
+        when the normal frames cannot be sent, ArcCommand OFF goes out on its own."""
+        stages = (self._read_frames, self._step_sequencer, self._send_or_arc_off, self._write_log,
+                  self._step_nodes)
+        for stage in stages:
+            try:
+                stage()
+            except (Exception, KeyboardInterrupt):     # noqa: BLE001 - the fault is named already
+                self.counters.drain_errors += 1
+        self.counters.ticks += 1
+
+    def _step_sequencer(self) -> None:
+        self.sequencer.step(self.inputs)
+
+    def _send_or_arc_off(self) -> None:
+        try:
+            self._send(self.sequencer.out)
+        except Exception:                       # noqa: BLE001 - counted by the caller after the OFF
+            self._transmit(self.codec.encode_arc_command(int(ArcMode.OFF), self._arc_alive, 0, 0, 0, 0, 0, 0))
+            self._arc_alive = next_counter(self._arc_alive)
+            raise
+
+    def _write_log(self) -> None:
+        if self.recorder is not None:
+            try:
+                self.recorder.write_pending()
+            except OSError as exc:
+                self._drop_log(exc)
+                raise
+
+    def _step_nodes(self) -> None:
+        if self.nodes is not None:
+            self.nodes.step(self.now_s())
+        elif self.lockstep and self._expect_feedback and not self._nodes_dead:
+            self._await_feedback()
+
+    def _drop_log(self, exc: OSError) -> str:
+        """The log writer failed (a full disk): stop logging, keep what reached the file; the fault."""
+        recorder, self.recorder = self.recorder, None
+        self.log_error = f"{recorder.path}: {exc.strerror or exc}"
+        recorder.abandon(self.log_error)
+        return f"log_write_failed: {self.log_error}"
 
     # ---- 1. read -----------------------------------------------------------------------
     def _read_frames(self) -> None:
@@ -203,9 +347,11 @@ class Controller:
             expected = self._sync_counter
             counters, missed = self._feedback_counter, self._missed_in_row
             if counters.count(expected) == len(counters):      # every drive answered: the usual tick
+                self._all_answered = True
                 if any(missed):
                     missed[:] = [0] * len(missed)
                 return
+            self._all_answered = False
             for j, counter in enumerate(counters):
                 if counter == expected:
                     missed[j] = 0
@@ -214,14 +360,25 @@ class Controller:
                     missed[j] += 1
 
     def _await_feedback(self) -> None:
-        """Lockstep with external drives: wait (wall clock) for all six answers to this SYNC."""
+        """Lockstep with external drives: tick k + 1 starts when all six have answered SYNC k.
+
+        No per-tick deadline, so a busy host changes nothing the run does;
+        only a drive silent for ``feedback_timeout_s`` of wall time (dead,
+        or its process stopped) ends the wait, as the fault ``feedback_lost``.
+        A stop request (a signal) is honoured while waiting."""
         expected = self._sync_counter
         deadline = time.monotonic() + self.feedback_timeout_s
         while any(c != expected for c in self._feedback_counter):
             remaining = deadline - time.monotonic()
             if remaining <= 0:
+                self._nodes_dead = True
+                silent = [f"Drive{j + 1}" for j, c in enumerate(self._feedback_counter) if c != expected]
+                self.sequencer.abort(f"feedback_lost: {', '.join(silent)} no answer to SYNC {expected} "
+                                     f"within {self.feedback_timeout_s * 1e3:g} ms (wall clock)")
                 return
-            self._take(self.bus.recv(timeout=remaining))
+            if self._stop_request is not None:
+                return
+            self._take(self.bus.recv(timeout=min(remaining, AWAIT_POLL_S)))
 
     def _reject(self, reason: Reject) -> None:
         key = reason.name.lower()
@@ -262,7 +419,7 @@ class Controller:
             self._on_emcy(name[5:], signals)
         elif kind is _HEARTBEAT:
             seen = self._heartbeat_seen
-            seen[frame_id] = self._node_clock()
+            seen[frame_id] = self.now_s()
             if self.inputs.nodes_missing:
                 self.inputs.nodes_missing = tuple(n for n, i in self._node_ids if i not in seen)
 
@@ -291,9 +448,19 @@ class Controller:
         w.arc_established = status.arc_established == 1
         w.wire_stick = status.wire_stick == 1
         w.current_a, w.voltage_v = float(status.current_a), float(status.voltage_v)
+        now_s = self._wps_seen_s = self.now_s()
         power_fault = w.state == WPS_FAULT_STATE and w.fault not in SEQUENCE_HANDLED_WPS_FAULTS
         self.inputs.arc = ArcFeedback(arc_established=w.arc_established, wire_stick=w.wire_stick,
                                       power_source_fault=power_fault)
+        seq = self.sequencer
+        if seq.finished:
+            return
+        if power_fault:
+            seq.abort(f"power_source: {w.fault}")
+        elif (w.arc_established and not self._arc_commanded
+              and now_s - self._arc_off_since_s > self._foreign_arc_after_s):
+            seq.abort(f"arc_uncommanded: the power source reports an arc ({w.state}) "
+                      f"{(now_s - self._arc_off_since_s) * 1e3:.0f} ms after the arc command went OFF")
 
     def _choice(self, message: str, signal: str, raw: int) -> str:
         """The value-table name of raw value ``raw`` of a signal (the DBC's VAL_ entry), else the number as text."""
@@ -307,8 +474,12 @@ class Controller:
 
     def _on_emcy(self, node: str, signals: dict) -> None:
         code = self._choice(f"EMCY_{node}", "EMCY_ErrorCode", signals["EMCY_ErrorCode"])
-        self.counters.emcy.append({"t_s": round(self.now_s(), 6), "node": node, "code": code,
-                                   "register": int(signals["EMCY_ErrorRegister"])})
+        counters = self.counters
+        counters.emcy.append({"t_s": round(self.now_s(), 6), "node": node, "code": code,
+                              "register": int(signals["EMCY_ErrorRegister"])})
+        counters.emcy_total += 1
+        key = f"{node} {code}"
+        counters.emcy_counts[key] = counters.emcy_counts.get(key, 0) + 1
         if node.startswith("Drive") and code != "NO_ERROR":
             self.sequencer.abort(f"drive_fault: {node} {code}")
 
@@ -326,25 +497,49 @@ class Controller:
                 if missed >= FEEDBACK_LOSS_TICKS:
                     seq.abort(f"feedback_lost: Drive{j + 1} silent for {missed} ticks")
                     return
-        w1, w2, w3, w4, w5, w6 = self.inputs.statuswords
+        inputs = self.inputs
+        w1, w2, w3, w4, w5, w6 = inputs.statuswords
         if (w1 | w2 | w3 | w4 | w5 | w6) & _STATUS_ALARMS:
-            for j, word in enumerate(self.inputs.statuswords):
+            for j, word in enumerate(inputs.statuswords):
                 if word & _STATUS_FAULT:
                     seq.abort(f"drive_fault: Drive{j + 1} statusword 0x{word:04X}")
                     return
                 if word & _STATUS_FOLLOWING_ERROR:
                     seq.abort(f"following_error: joint {j + 1}")
                     return
+        if self._all_answered and seq.state in _FOLLOWING_STATES:
+            # The controller's own check: each drive's position against the setpoint of the SYNC it
+            # answered (``out.q_rad`` until this tick's step), whatever the drive thinks of itself.
+            a1, a2, a3, a4, a5, a6 = inputs.actual_rad
+            q1, q2, q3, q4, q5, q6 = seq.out.q_rad
+            limit = self.following_error_limit_rad
+            if (abs(a1 - q1) > limit or abs(a2 - q2) > limit or abs(a3 - q3) > limit
+                    or abs(a4 - q4) > limit or abs(a5 - q5) > limit or abs(a6 - q6) > limit):
+                self._following_fault(seq)
+                return
+        now = self.now_s()
+        if now - self._wps_seen_s > WPS_STATUS_TIMEOUT_S:
+            seq.abort(f"power_source_silent: no WpsStatus for {(now - self._wps_seen_s) * 1e3:.0f} ms "
+                      f"(sent every {WPS_STATUS_PERIOD_S * 1e3:g} ms)")
+            return
         seen = self._heartbeat_seen
         if not seen:
             return
-        now = self._node_clock()
         if now - min(seen.values()) > self.heartbeat_timeout_s:
             for name, frame_id in self._node_ids:
                 last = seen.get(frame_id)
                 if last is not None and now - last > self.heartbeat_timeout_s:
                     seq.abort(f"heartbeat_lost: {name}")
                     return
+
+    def _following_fault(self, seq: CellSequencer) -> None:
+        limit_deg = math.degrees(self.following_error_limit_rad)
+        for j, (actual, setpoint) in enumerate(zip(self.inputs.actual_rad, seq.out.q_rad)):
+            error_deg = math.degrees(abs(actual - setpoint))
+            if error_deg > limit_deg:
+                seq.abort(f"following_error: joint {j + 1} is {error_deg:.3f} deg from its setpoint "
+                          f"(motion.following_error_limit_deg = {limit_deg:g})")
+                return
 
     # ---- 4. send -----------------------------------------------------------------------
     def _transmit(self, msg: can.Message) -> None:
@@ -378,6 +573,11 @@ class Controller:
         if arc != self._last_arc or self._arc_age >= self._arc_period_ticks:
             self._transmit(codec.encode_arc_command(arc[0], self._arc_alive, *arc[1:]))
             self._arc_alive = next_counter(self._arc_alive)
+            if self._last_arc is None or arc[0] != self._last_arc[0]:
+                commanded = arc[0] in _ARC_MODES
+                if self._arc_commanded and not commanded:
+                    self._arc_off_since_s = self.now_s()
+                self._arc_commanded = commanded
             self._last_arc = arc
             self._arc_age = 0
         if self.counters.ticks % self._heartbeat_ticks == 0:
@@ -391,6 +591,7 @@ class Controller:
         return {
             "result": "ok" if seq.state is CellState.DONE else "aborted",
             "fault": seq.fault,
+            "fault_at_s": None if self.fault_at_s is None else round(self.fault_at_s, 6),
             "ticks": self.counters.ticks,
             "tick_hz": self.plan.program.motion.tick_hz,
             "overruns": self.clock.overruns,
@@ -405,7 +606,10 @@ class Controller:
             "passes": seq.passes_done,
             "max_following_error_rad": self.counters.max_following_error_rad,
             "rejected_frames": dict(self.counters.rejected),
-            "emcy": self.counters.emcy,
+            "emcy": list(self.counters.emcy),
+            "emcy_total": self.counters.emcy_total,
+            "emcy_counts": dict(self.counters.emcy_counts),
+            "log_error": self.log_error,
             "emulated_s": round(self.counters.ticks * self.tick_s, 6),
             "wall_s": round(self.wall_s, 3),
             "final_state": seq.state.value,

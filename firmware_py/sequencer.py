@@ -15,8 +15,9 @@ solves IK every tick (``ik_nearest`` from the previous setpoint).
 """
 from __future__ import annotations
 
+import copy
 import enum
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 from numpy.typing import ArrayLike
 
@@ -147,23 +148,33 @@ class CellSequencer:
         """The weave parameters of the pass being welded (None outside WELD)."""
         return self._runtime.torch.weave.params if self._runtime is not None else None
 
-    def request_weave(self, **changes: float) -> WeaveParams:
-        """Change the current pass's weave: validated now (UserError), applied at the next cycle boundary."""
-        current = self.weave_params
-        if current is None:
+    def request_weave(self, params: WeaveParams, at_cycle: int | None = None) -> bool:
+        """Change the current pass's weave: validated now (UserError), applied at the next cycle
+        boundary or the one completing cycle ``at_cycle``, blended in; False when that cycle has
+        completed already (``WeaveGenerator.request_params``)."""
+        if self._runtime is None:
             raise UserError("weave: no pass is being welded")
-        params = replace(current, **changes)
-        assert self._runtime is not None
-        self._runtime.torch.weave.request_params(params)
-        return params
+        return self._runtime.torch.weave.request_params(params, at_cycle)
+
+    def pass_snapshot(self) -> PassRuntime | None:
+        """A copy of the pass being welded (None outside WELD), to dry-run a weave change on.
+
+        The seam geometry, the job and the sine table are read-only and shared: copying the
+        seam's interpolants would cost milliseconds, the rest copies in about 0.3 ms.
+        """
+        runtime = self._runtime
+        if runtime is None:
+            return None
+        shared = (runtime.job, runtime.job.seam, runtime.torch.seam, runtime.torch.weave.trig)
+        return copy.deepcopy(runtime, {id(obj): obj for obj in shared})
 
     def step(self, inputs: CellInputs) -> CellOutputs:
         """Advance one tick."""
         self._ticks_in_state += 1
         self._handlers[self.state](inputs)
         mode = self.out.arc_mode
-        if mode is _MODE_ARC_ON or mode is _MODE_CRATER:
-            self.arc_on_ticks += 1
+        if (mode is _MODE_ARC_ON or mode is _MODE_CRATER) and inputs.arc.arc_established:
+            self.arc_on_ticks += 1      # arc time is burning time: ignition attempts are not in it
         return self.out
 
     # ---- states -----------------------------------------------------------------------

@@ -1,5 +1,3 @@
-import sys
+from weldemu.cli import entry
 
-from weldemu.cli import main
-
-sys.exit(main())
+entry()

@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import os
-import time
 from collections.abc import Sequence
 
 from canbus.bus import DEFAULT_CHANNELS, bus_from_args, open_bus
@@ -53,11 +52,11 @@ class Cell:
         self.node_bus = None
         self.recorder: FrameRecorder | None = None
         self._current: Controller | None = None
+        self._log_error: str | None = None
+        self._log_path = log_path
         try:
             if not no_nodes:
                 self.node_bus = open_bus(args.interface, args.channel, fd=args.fd) if virtual else bus_from_args(args)
-            if log_path:
-                self.recorder = FrameRecorder(log_path, clock=self._log_time, deferred=True)
         except BaseException:
             self.close()
             raise
@@ -76,20 +75,34 @@ class Cell:
             drive = DriveConfig(cycle_s=program.motion.tick_s)
             runner = LockstepRunner(self.node_bus, build_nodes(self.codec, faults=self._faults, drive_config=drive,
                                                                wps_config=wps, initial_positions_rad=plan.q_home_rad))
-        # External nodes run on the wall clock: their heartbeats are aged on it too.
-        node_clock = time.monotonic if (self.no_nodes and lockstep) else None
-        ctrl = Controller(plan, self.bus, clock, codec=self.codec, nodes=runner, recorder=self.recorder,
-                          lockstep=lockstep, feedback_timeout_s=self.feedback_timeout_s, node_clock=node_clock,
+        if self._log_path and self.recorder is None and self._log_error is None:
+            # Opened once the nodes are built: a refused injection leaves no log file behind.
+            self.recorder = FrameRecorder(self._log_path, clock=self._log_time, deferred=True)
+        recorder = self.recorder if self.recorder is not None and self.recorder.error is None else None
+        ctrl = Controller(plan, self.bus, clock, codec=self.codec, nodes=runner, recorder=recorder,
+                          lockstep=lockstep, feedback_timeout_s=self.feedback_timeout_s,
                           channel_name=self.channel_name, heartbeat_timeout_s=self.heartbeat_timeout_s)
         self._current = ctrl
         return ctrl
 
+    @property
+    def log_error(self) -> str | None:
+        """Why the frame log is incomplete (the disk refused a write), else None."""
+        return self.recorder.error if self.recorder is not None else self._log_error
+
     def close(self) -> None:
-        """Flush the log and shut the buses down."""
-        if self.recorder is not None:
-            self.recorder.stop()
-            self.recorder = None
-        self.bus.shutdown()
-        if self.node_bus is not None:
-            self.node_bus.shutdown()
-            self.node_bus = None
+        """Flush the log as far as the disk allows and shut the buses down; raises nothing."""
+        recorder, self.recorder = self.recorder, None
+        if recorder is not None:
+            try:
+                recorder.stop()
+            except OSError as exc:
+                recorder.abandon(f"{recorder.path}: {exc.strerror or exc}")
+            self._log_error = recorder.error
+        for bus in (self.bus, self.node_bus):
+            if bus is not None:
+                try:
+                    bus.shutdown()
+                except Exception:       # noqa: BLE001 - closing on the way out: nothing left to save
+                    pass
+        self.node_bus = None

@@ -9,11 +9,13 @@ from __future__ import annotations
 import argparse
 import importlib
 import pkgutil
+import signal
 import sys
 from collections.abc import Sequence
 
 from weldemu import commands
 from weldemu.errors import UserError
+from weldemu.signals import STOP_SIGNALS, Interrupted, stop_signals
 
 EXIT_BAD_INPUT = 2
 
@@ -50,15 +52,32 @@ def _command_in(argv: Sequence[str]) -> str | None:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
-    args = build_parser(_command_in(argv)).parse_args(argv)
-    try:
-        return int(args._main(args))
-    except UserError as exc:
-        print(f"weldemu {args.command}: error: {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    except KeyboardInterrupt:
-        return 130
+    command = _command_in(argv) or "weldemu"
+    with stop_signals:      # a stop signal in start-up: Interrupted; commands with a loop take them over
+        try:
+            args = build_parser(_command_in(argv)).parse_args(argv)
+            command = args.command
+            return int(args._main(args))
+        except UserError as exc:
+            print(f"weldemu {command}: error: {exc}", file=sys.stderr)
+            return EXIT_BAD_INPUT
+        except Interrupted as exc:
+            print(f"weldemu {command}: {exc}", file=sys.stderr)
+            return exc.exit_status
+        except KeyboardInterrupt:       # SIGINT delivered as Python's own exception (a handler of a library)
+            print(f"weldemu {command}: interrupted", file=sys.stderr)
+            return 130
+
+
+def entry() -> None:
+    """The ``weldemu`` console script: :func:`main`, then exit with its status. The stop signals stay
+    taken until the process is gone, so a late second Ctrl-C cannot turn exit 3 into death by signal."""
+    stop_signals.restore_on_exit = False
+    status = main()
+    for signum in STOP_SIGNALS:    # SIG_IGN survives interpreter shutdown, which resets Python handlers
+        signal.signal(signum, signal.SIG_IGN)
+    sys.exit(status)
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()

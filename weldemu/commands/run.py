@@ -1,23 +1,28 @@
 """``weldemu run PROGRAM.toml``: pre-flight, then weld on the bus.
 
 Exit status: 0 the program ran to the end, 2 bad input (the program, a flag,
-pre-flight), 3 aborted by a fault (the report names it).
+an output path, pre-flight: nothing was sent), 3 aborted by a fault (the
+report names it) or the log or report could not be written, 128 + n a stop
+signal n before anything was sent.
 """
 from __future__ import annotations
 
 import argparse
 import json
-import signal
+import math
+import os
 import sys
 from pathlib import Path
 
 from canbus.bus import add_bus_arguments
 from firmware_py.clock import LockstepClock, RealtimeClock
-from firmware_py.controller import HEARTBEAT_TIMEOUT_S, Controller
+from firmware_py.controller import DEAD_NODE_TIMEOUT_S, HEARTBEAT_TIMEOUT_S, Controller
 from firmware_py.preflight import preflight
 from firmware_py.program import load_program
 from weldemu.cell import Cell
 from weldemu.errors import UserError
+from weldemu.outputs import check_log_suffix, check_outputs
+from weldemu.signals import stop_signals
 
 HELP = "run a weld program: pre-flight, then the 1 kHz loop on the bus (virtual bus and in-process nodes by default)"
 EXIT_ABORTED = 3
@@ -36,8 +41,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--cpu", type=int, default=None, help="pin to this CPU (realtime)")
     parser.add_argument("--mlockall", action="store_true", help="lock memory (realtime)")
     parser.add_argument("--spin-us", type=float, default=200.0, help="busy-wait before each deadline (realtime)")
-    parser.add_argument("--feedback-timeout-ms", type=float, default=50.0,
-                        help="lockstep with external nodes: wait this long for every drive's answer")
+    parser.add_argument("--feedback-timeout-ms", type=float, default=DEAD_NODE_TIMEOUT_S * 1e3,
+                        help="lockstep with external nodes: a drive that has not answered a SYNC after this "
+                             "much wall time is dead (default %(default)g; the loop waits for every answer)")
     parser.add_argument("--heartbeat-timeout-ms", type=float, default=HEARTBEAT_TIMEOUT_S * 1e3,
                         help="a node whose heartbeat is older than this stops the cell "
                              "(default %(default)g; raise it for slow emulated hosts)")
@@ -78,7 +84,10 @@ def _open_console(args: argparse.Namespace, ctrl: Controller):
     from firmware_py.console.port import PtyPort, open_console_port
     from firmware_py.console.service import ConsoleService
 
-    port = open_console_port(args.console)
+    try:
+        port = open_console_port(args.console)
+    except (ValueError, OSError) as exc:      # a malformed URL, a device that is not there
+        raise UserError(f"--console {args.console}: {exc}") from None
     program_dir = Path(args.program_dir or Path(args.program).resolve().parent)
     service = ConsoleService(port, program_dir, can_run=False, idle_clock=ctrl.now_s)
     service.attach(ctrl)
@@ -100,10 +109,41 @@ def _chain(first, second):
     return both
 
 
-def main(args: argparse.Namespace) -> int:
+def _check_flags(args: argparse.Namespace) -> None:
+    """Every flag's value, before the program is even read."""
     for flag in ("feedback_timeout_ms", "heartbeat_timeout_ms"):
-        if not getattr(args, flag) > 0:
-            raise UserError(f"--{flag.replace('_', '-')}: must be > 0 ms, got {getattr(args, flag):g}")
+        value = getattr(args, flag)
+        if not (value > 0 and math.isfinite(value)):
+            raise UserError(f"--{flag.replace('_', '-')}: must be a finite number > 0 ms, got {value:g}")
+    if not (0.0 <= args.spin_us < 1e6):         # also refuses nan
+        raise UserError(f"--spin-us: must be in [0, 1e6) us, got {args.spin_us:g}")
+    if args.priority is not None:
+        low, high = os.sched_get_priority_min(os.SCHED_FIFO), os.sched_get_priority_max(os.SCHED_FIFO)
+        if not low <= args.priority <= high:
+            raise UserError(f"--priority: SCHED_FIFO priorities are {low}..{high}, got {args.priority}")
+    if args.cpu is not None and args.cpu not in os.sched_getaffinity(0):
+        raise UserError(f"--cpu: CPU {args.cpu} is not one this process may run on "
+                        f"({', '.join(map(str, sorted(os.sched_getaffinity(0))))})")
+    if args.log is not None:
+        check_log_suffix("--log", args.log)
+    check_outputs({"--log": args.log, "--report": args.report}, inputs=[args.program])
+
+
+def _write_report(path: str, report: dict) -> str | None:
+    """Write the report (a temporary file renamed into place: never half a report); the error, if any."""
+    target = Path(path)
+    temporary = target.with_name(f".{target.name}.partial")
+    try:
+        temporary.write_text(json.dumps(report, indent=2) + "\n")
+        os.replace(temporary, target)
+    except OSError as exc:
+        temporary.unlink(missing_ok=True)
+        return f"--report {path}: cannot write ({exc.strerror or exc})"
+    return None
+
+
+def main(args: argparse.Namespace) -> int:
+    _check_flags(args)
     program = load_program(args.program)
     plan = preflight(program)
     tick_s = program.motion.tick_s
@@ -118,16 +158,16 @@ def main(args: argparse.Namespace) -> int:
         else:
             clock = LockstepClock(tick_s, gc_freeze=True)
         ctrl = cell.controller(plan, clock, lockstep=not args.realtime)
-        previous = signal.signal(signal.SIGINT, lambda *_: ctrl.request_stop("sigint"))
         console = _open_console(args, ctrl)
         progress = None if args.quiet else _progress_printer(plan.weld_ticks)
+        if console is not None:
+            progress = _chain(progress, console.poll)
+        stop_signals.deliver_to(ctrl.request_stop)     # from here every way out is the controller's drain
         try:
-            if console is not None:
-                progress = _chain(progress, console.poll)
             with clock:
                 ctrl.run(progress)
         finally:
-            signal.signal(signal.SIGINT, previous)
+            stop_signals.ignore()
             if console is not None:
                 console.detach()
                 console.port.close()
@@ -136,13 +176,20 @@ def main(args: argparse.Namespace) -> int:
     finally:
         cell.close()
     report = ctrl.report()
+    if report["log_error"] is None:
+        report["log_error"] = cell.log_error
     if console is not None:
         report["console"] = console.report()
+    problems = [f"--log {report['log_error']}: the log ends early"] if report["log_error"] else []
     if args.report:
-        Path(args.report).write_text(json.dumps(report, indent=2) + "\n")
+        problem = _write_report(args.report, report)
+        if problem is not None:
+            problems.append(problem)
     if not args.quiet:
         fault = f", fault: {report['fault']}" if report["fault"] else ""
         print(f"{report['result']}{fault}: {report['passes']} passes, {report['stitches']} stitches, "
               f"arc on {report['arc_on_s']:.2f} s, {report['ticks']} ticks in {report['wall_s']:.1f} s wall, "
               f"tick compute p99 {report['tick_compute_us']['p99']:.0f} us")
-    return 0 if report["result"] == "ok" else EXIT_ABORTED
+    for problem in problems:
+        print(f"weldemu run: error: {problem}", file=sys.stderr)
+    return 0 if report["result"] == "ok" and not problems else EXIT_ABORTED
