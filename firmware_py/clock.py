@@ -20,6 +20,12 @@ Conventions
   tick in ``overruns``; ``tick`` (the deadline index) jumps accordingly, so a
   caller that derives emulated time from ``tick`` stays on the wall-clock
   schedule. The loop never runs late ticks back to back to "catch up".
+- Stall = wake-up time − the deadline that was due (the one after the
+  previous tick's), in ns: the lateness counted from the first deadline a
+  tick missed, so skipped periods count in full. It equals the lateness when
+  no deadline was skipped. ``longest_stall_ns`` is the run's maximum;
+  ``recent_stall_ns()`` the longest of the last ``STALL_WINDOW_S``, which is
+  what a fault raised now can blame (docs/timing.md).
 
 The real-time process settings (SCHED_FIFO, CPU affinity, gc freeze and
 mlockall) are applied by :func:`realtime_section`, a context manager that
@@ -35,11 +41,15 @@ import gc
 import os
 import sys
 import time
+from collections import deque
 from dataclasses import dataclass
 from typing import Callable, Iterator, Protocol
 
 NS_PER_S = 1_000_000_000
 DEFAULT_SPIN_US = 200  # above the ~50-90 µs oversleep of a stock kernel's nanosleep
+# A node watchdog a stall trips is seen by the controller within a few ticks (the node trips at
+# its next poll, its status is read the tick after): 100 ms covers that at any tick rate.
+STALL_WINDOW_S = 0.1
 
 _CLOCK_MONOTONIC = 1  # linux/time.h; the clock time.monotonic_ns reads
 _TIMER_ABSTIME = 1
@@ -57,17 +67,21 @@ def warn_stderr(message: str) -> None:
 class TickClock(Protocol):
     """The interface the controller loop uses; both clocks implement it."""
 
+    realtime: bool
     period_ns: int
     tick: int
     overruns: int
     missed_deadlines: int
     last_compute_ns: int
+    longest_stall_ns: int
 
     def start(self) -> None: ...
 
     def wait_next(self) -> int: ...
 
     def now_ns(self) -> int: ...
+
+    def recent_stall_ns(self) -> int: ...
 
 
 class _Timespec(ctypes.Structure):
@@ -122,7 +136,7 @@ def _period_ns(period_s: float) -> int:
 
 
 class _SectionClock:
-    """What both clocks share: the counters, and entering as a context manager.
+    """What both clocks share: the counters, the recent stalls, and entering as a context manager.
 
     Entering applies ``self.settings`` with :func:`realtime_section` (undone
     on exit) and starts the clock.
@@ -139,10 +153,28 @@ class _SectionClock:
         self.overruns = 0
         self.missed_deadlines = 0
         self.last_compute_ns = 0
+        self.longest_stall_ns = 0
         self._wake_ns = 0
+        self._stall_window_ns = round(STALL_WINDOW_S * NS_PER_S)
+        # (wake-up ns, stall ns) of the stalls of at least one period within the window.
+        self._stalls: deque[tuple[int, int]] = deque()
 
     def start(self) -> None:
         raise NotImplementedError
+
+    def recent_stall_ns(self) -> int:
+        """The longest stall of at least one period among the wake-ups of the last
+        ``STALL_WINDOW_S`` up to the last one (0: none)."""
+        since = self._wake_ns - self._stall_window_ns
+        return max((stall for wake, stall in self._stalls if wake > since), default=0)
+
+    def _note_stall(self, wake_ns: int, stall_ns: int) -> None:
+        """Keep a stall of at least one period, dropping those that left the window."""
+        stalls = self._stalls
+        since = wake_ns - self._stall_window_ns
+        while stalls and stalls[0][0] <= since:
+            stalls.popleft()
+        stalls.append((wake_ns, stall_ns))
 
     def __enter__(self):
         self._section = contextlib.ExitStack()
@@ -165,6 +197,8 @@ class RealtimeClock(_SectionClock):
     Use it as a context manager to apply the process settings given here
     (see :func:`realtime_section`) and start it in one go.
     """
+
+    realtime = True
 
     def __init__(
         self,
@@ -192,6 +226,8 @@ class RealtimeClock(_SectionClock):
         self.overruns = 0
         self.missed_deadlines = 0
         self.last_compute_ns = 0
+        self.longest_stall_ns = 0
+        self._stalls.clear()
 
     def now_ns(self) -> int:
         """Current CLOCK_MONOTONIC time in ns."""
@@ -202,13 +238,13 @@ class RealtimeClock(_SectionClock):
 
         If the work has already reached the next deadline, the tick is an
         overrun: the clock skips to the first future deadline (see the module
-        docstring) and waits for that one.
+        docstring) and waits for that one. Updates the stall figures.
         """
         now = time.monotonic_ns()
         self.last_compute_ns = now - self._wake_ns
         period = self.period_ns
         k = self.tick + 1
-        deadline = self.t0_ns + k * period
+        due = deadline = self.t0_ns + k * period
         if now >= deadline:
             skipped = (now - deadline) // period + 1
             self.overruns += 1
@@ -220,6 +256,11 @@ class RealtimeClock(_SectionClock):
         now = time.monotonic_ns()
         while now < deadline:
             now = time.monotonic_ns()
+        stall = now - due
+        if stall > self.longest_stall_ns:
+            self.longest_stall_ns = stall
+        if stall >= period:
+            self._note_stall(now, stall)
         self.tick = k
         self._wake_ns = now
         return now - deadline
@@ -233,7 +274,10 @@ class LockstepClock(_SectionClock):
     ``last_compute_ns`` still measures the real time of the work between
     calls, for the compute-time statistics. With ``gc_freeze`` entering it
     freezes and disables the collector, as the real-time clock does.
+    Stalls are always 0.
     """
+
+    realtime = False
 
     def __init__(self, period_s: float, t0_ns: int = 0, gc_freeze: bool = False,
                  warn: WarnFn = warn_stderr) -> None:

@@ -39,6 +39,7 @@ from firmware_py.pattern.stitch import ArcFeedback
 from firmware_py.preflight import FlightPlan
 from firmware_py.sequencer import CellInputs, CellSequencer, CellState
 from firmware_py.stats import LatencyRecorder
+from firmware_py.timing import stall_note, timing_section
 
 ARC_PERIOD_S = 0.004
 HEARTBEAT_PERIOD_S = 0.1
@@ -222,6 +223,8 @@ class Controller:
                 self.fault_at_s = self.now_s()
                 failed = True
             if self.sequencer.state is _FAULT:
+                # A fault right after a host stall (realtime) says so: the stall is the likely cause.
+                self.sequencer.fault += stall_note(self.clock.recent_stall_ns(), self.tick_s)
                 self._drain(progress, first_at_once=failed)
         finally:
             self.wall_s = time.perf_counter() - start
@@ -601,6 +604,7 @@ class Controller:
                                 "max": compute.max_us},
             "tick_lateness_us": {"p50": lateness.p50_us, "p99": lateness.p99_us, "p999": lateness.p999_us,
                                  "max": lateness.max_us},
+            "timing": timing_section(self.lateness, self.clock),
             "arc_on_s": round(seq.arc_on_s, 6),
             "stitches": seq.stitches_done,
             "passes": seq.passes_done,

@@ -105,6 +105,61 @@ def test_compute_time_is_wake_to_next_call(fake):
     assert c.last_compute_ns == 300_000
 
 
+def test_stall_counts_the_skipped_periods_from_the_deadline_that_was_due(fake):
+    ft = fake(step_ns=0)
+    c = make_clock(ft, spin_us=0)
+    c.wait_next()                 # on time at P: stall 0
+    assert (c.longest_stall_ns, c.recent_stall_ns()) == (0, 0)
+    ft.work(11_300_000)           # tick 1's work ends at 12.3 ms: deadlines 2..12 are skipped
+    lateness = c.wait_next()
+    # woke at 13 ms on deadline 13: 0 late for it, 11 ms late for deadline 2, the one due
+    assert (lateness, c.missed_deadlines, c.tick) == (0, 11, 13)
+    assert (c.longest_stall_ns, c.recent_stall_ns()) == (11_000_000, 11_000_000)
+
+
+def test_recent_stall_leaves_the_window_after_100_ms(fake):
+    ft = fake(step_ns=0)
+    c = make_clock(ft, spin_us=0)
+    c.wait_next()
+    ft.work(11_300_000)
+    c.wait_next()                 # the 11 ms stall wakes at 13 ms
+    for _ in range(99):
+        c.wait_next()             # last wake-up at 112 ms: 13 ms is inside (12, 112]
+    assert c.recent_stall_ns() == 11_000_000
+    c.wait_next()                 # at 113 ms the window is (13, 113]
+    assert c.recent_stall_ns() == 0
+    assert c.longest_stall_ns == 11_000_000
+
+
+def test_oversleep_is_a_stall_without_skipped_deadline_and_the_window_keeps_the_longest(fake):
+    ft = fake(step_ns=0)
+    c = make_clock(ft, spin_us=0)
+    ft.oversleep_ns = 2_500_000
+    assert c.wait_next() == 2_500_000      # deadline 1 (1 ms) served at 3.5 ms
+    ft.oversleep_ns = 0
+    c.wait_next()                          # due at 2 ms, ready at 3.5 ms: served at 4 ms, a 2 ms stall
+    assert (c.missed_deadlines, c.tick) == (2, 4)
+    assert (c.longest_stall_ns, c.recent_stall_ns()) == (2_500_000, 2_500_000)
+
+
+def test_stalls_below_one_period_count_in_the_longest_only(fake):
+    ft = fake(step_ns=0)
+    c = make_clock(ft, spin_us=0)
+    ft.oversleep_ns = 999_999
+    c.wait_next()
+    assert (c.longest_stall_ns, c.recent_stall_ns()) == (999_999, 0)
+
+
+def test_start_resets_the_stall_figures(fake):
+    ft = fake(step_ns=0)
+    c = make_clock(ft, spin_us=0)
+    ft.work(5_000_000)            # due at 1 ms, served at 6 ms
+    c.wait_next()
+    assert c.longest_stall_ns == 5_000_000
+    c.start()
+    assert (c.longest_stall_ns, c.recent_stall_ns()) == (0, 0)
+
+
 def test_lockstep_advances_exactly_one_period_per_tick():
     c = LockstepClock(period_s=0.004, t0_ns=7)
     c.start()
@@ -112,6 +167,7 @@ def test_lockstep_advances_exactly_one_period_per_tick():
     assert lateness == [0] * 250
     assert c.now_ns() == 7 + 250 * 4_000_000
     assert (c.tick, c.overruns, c.missed_deadlines) == (250, 0, 0)
+    assert (c.longest_stall_ns, c.recent_stall_ns(), c.realtime) == (0, 0, False)
 
 
 def test_bad_period_and_spin_rejected():

@@ -19,6 +19,7 @@ from firmware_py.clock import LockstepClock, RealtimeClock
 from firmware_py.controller import DEAD_NODE_TIMEOUT_S, HEARTBEAT_TIMEOUT_S, Controller
 from firmware_py.preflight import preflight
 from firmware_py.program import load_program
+from firmware_py.timing import timing_summary
 from weldemu.cell import Cell
 from weldemu.errors import UserError
 from weldemu.outputs import check_log_suffix, check_outputs
@@ -189,7 +190,8 @@ def main(args: argparse.Namespace) -> int:
         fault = f", fault: {report['fault']}" if report["fault"] else ""
         print(f"{report['result']}{fault}: {report['passes']} passes, {report['stitches']} stitches, "
               f"arc on {report['arc_on_s']:.2f} s, {report['ticks']} ticks in {report['wall_s']:.1f} s wall, "
-              f"tick compute p99 {report['tick_compute_us']['p99']:.0f} us")
+              f"tick compute p99 {report['tick_compute_us']['p99']:.0f} us"
+              + ("" if report["timing"]["verdict"] == "lockstep" else f", {timing_summary(report['timing'])}"))
     for problem in problems:
         print(f"weldemu run: error: {problem}", file=sys.stderr)
     return 0 if report["result"] == "ok" and not problems else EXIT_ABORTED
