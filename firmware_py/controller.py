@@ -49,7 +49,7 @@ DEAD_NODE_TIMEOUT_S = 2.0          # lockstep, external nodes: wall time a drive
 FAULT_DRAIN_S = 0.1                # ticks kept running after a fault: OFF and quick stop delivered
 WPS_STATUS_PERIOD_S = 0.004        # the power source's status period (canbus.nodes.wps.WpsConfig)
 WPS_STATUS_TIMEOUT_S = 0.02        # 5 status periods without WpsStatus: the power source is silent
-UNCOMMANDED_ARC_GRACE_S = 0.02     # an arc reported this long after the OFF (beyond burnback) is foreign
+UNCOMMANDED_ARC_GRACE_S = 0.02     # WELD/CRATER reported this long after the OFF: someone else lit the arc
 EMCY_RING = 100                    # EMCY records kept for the report (all are counted)
 AWAIT_POLL_S = 0.05                # lockstep, external nodes: how often a wait looks at stop requests
 NMT_OPERATIONAL = 5
@@ -66,6 +66,8 @@ _IDLE, _DONE, _FAULT = CellState.IDLE, CellState.DONE, CellState.FAULT
 _FOLLOWING_STATES = frozenset((CellState.MOVE_TO_START, CellState.WELD, CellState.MOVE_BETWEEN,
                                CellState.INTERPASS_WAIT, CellState.HOME))
 _ARC_MODES = frozenset((int(ArcMode.ARC_ON), int(ArcMode.CRATER)))
+_WELDING_STATES = frozenset(("WELD", "CRATER"))     # WpsStatus states with the arc lit by command
+                                                    # (BURNBACK's arc is the power source's OFF sequence)
 # Power-source faults the weld sequence handles itself (retries, restart policy).
 SEQUENCE_HANDLED_WPS_FAULTS = ("IGNITION_FAILED", "ARC_LOST")
 
@@ -154,10 +156,7 @@ class Controller:
         self._wps_seen_s = math.inf       # when the last WpsStatus was read (inf: none yet)
         self._arc_off_since_s = 0.0       # when the arc command last left ARC_ON/CRATER
         self._arc_commanded = False       # the last ArcCommand sent was ARC_ON or CRATER
-        program = plan.program
-        # Beyond burnback the power source has no reason to report an arc the controller switched off.
-        self._foreign_arc_after_s = program.arc.burnback_s + UNCOMMANDED_ARC_GRACE_S
-        self.following_error_limit_rad = math.radians(program.motion.following_error_limit_deg)
+        self.following_error_limit_rad = math.radians(plan.program.motion.following_error_limit_deg)
         self._sent_q_rad: list[float] = self.inputs.actual_rad[:]   # the setpoints of the last SYNC
         self._stop_request: str | None = None
         self._drain_ticks = 0
@@ -460,8 +459,8 @@ class Controller:
             return
         if power_fault:
             seq.abort(f"power_source: {w.fault}")
-        elif (w.arc_established and not self._arc_commanded
-              and now_s - self._arc_off_since_s > self._foreign_arc_after_s):
+        elif (w.state in _WELDING_STATES and not self._arc_commanded
+              and now_s - self._arc_off_since_s > UNCOMMANDED_ARC_GRACE_S):
             seq.abort(f"arc_uncommanded: the power source reports an arc ({w.state}) "
                       f"{(now_s - self._arc_off_since_s) * 1e3:.0f} ms after the arc command went OFF")
 

@@ -376,7 +376,7 @@ static PyObject *DriveBank_sync(DriveBank *self, PyObject *arg)
             Py_RETURN_NONE;     /* FOLLOWING_ERROR fault */
         }
         if (!(self->pos_lo <= d->position_rad && d->position_rad <= self->pos_hi)) {
-            Py_RETURN_NONE;     /* the encoder raises its range error */
+            Py_RETURN_NONE;     /* outside DF<n>_ActualPos's DBC range: the Python drive saturates and faults */
         }
     }
     PyObject *payloads = PyTuple_New(self->count);

@@ -12,7 +12,8 @@ leaves the rest to the Python drives, which stay the reference:
   (no jerk limit, counters checked with a delta of 2);
 * a frame the steady state does not cover (NMT, a rejected or out-of-order
   JointSetpoints, a missed setpoint, control bits leaving OPERATION_ENABLED,
-  a limit, jump or following-error fault) hands the state back
+  a limit, jump or following-error fault, a position outside
+  DF<n>_ActualPos's range) hands the state back
   (``release``, ``DriveNode.take_bank_state``) before the Python drives take
   that frame, as do a watchdog or controller-heartbeat deadline reached at a
   poll; the next step engages again once all drives are steady;
@@ -64,10 +65,12 @@ class DriveBank:
         first = drives[0]
         cfg, codec = first.config, first.codec
         servo = cfg.servo
-        packer = codec.df_packer(1)
-        (pos_lo, pos_hi), _, _, (fe_lo, fe_hi) = packer.ranges
-        pos_conv, fe_conv = (codec.message("DriveFeedback1").get_signal_by_name(f"DF1_{name}").conversion
-                             for name in ("ActualPos", "FollowingError"))
+        _, _, _, (fe_lo, fe_hi) = codec.df_packer(1).ranges
+        position, error = (codec.message("DriveFeedback1").get_signal_by_name(f"DF1_{name}")
+                           for name in ("ActualPos", "FollowingError"))
+        pos_conv, fe_conv = position.conversion, error.conversion
+        # A position outside the DBC range is the Python drive's fault to raise (DriveNode._answer).
+        pos_lo, pos_hi = position.minimum, position.maximum
         sat_lo, sat_hi = codec.following_error_limits_rad
         keep = bytes(_keeps_enabled(ctrl) for ctrl in range(_CTRL_VALUES))
         self.core = _drive_bank.DriveBank(

@@ -23,7 +23,11 @@ On each SYNC (OPERATIONAL only), with ``c`` = SYNC_Counter:
    actual position sampled at this SYNC) above ``following_error_window_rad``
    on ``following_error_cycles`` consecutive SYNCs (FOLLOWING_ERROR 0x8611);
 4. answer: DriveFeedback<joint> with ``p`` (+ injected bias/noise), the
-   statusword after steps 2-3, DF_Counter = ``c``, and ``e``;
+   statusword after steps 2-3, DF_Counter = ``c``, and ``e``. A reported
+   position outside DF<joint>_ActualPos's DBC range is sent as the range's
+   nearer limit and is a fault, in any state (POSITION_LIMIT 0x8612;
+   EMCY_Info the unsaturated value, or the limit where 32 bits of urad cannot
+   carry it): a real drive faults rather than report a wrong position;
 5. one servo step (``servo``): follow ``T`` with target velocity
    ``(T - T_prev)/cycle`` in OPERATION_ENABLED, brake on the quick-stop ramp
    in QUICK_STOP_ACTIVE / FAULT_REACTION_ACTIVE (ending them once the axis
@@ -72,6 +76,7 @@ from canbus.nodes.cia402 import (BRAKING_STATES, FAULT, OPERATION_ENABLED, QUICK
 from canbus.nodes.faults import FaultKind, FaultSpec
 from canbus.nodes.nmt import due_s, reached
 from canbus.nodes.servo import ServoLimits, ServoModel
+from weldemu.errors import UserError
 
 EMCY_NO_ERROR = 0x0000
 EMCY_HEARTBEAT_LOST = 0x8130
@@ -126,6 +131,9 @@ _DRIVE_FOLLOWS_COMMAND = int(Status.DRIVE_FOLLOWS_COMMAND)
 _TARGET_REACHED = int(Status.TARGET_REACHED)
 
 
+_EMCY_INFO_MAX_RAD = (2**31 - 1) * 1e-6    # EMCY_Info bits 0..31: a signed value in urad
+
+
 def _urad(value_rad: float) -> int:
     return int(round(value_rad * 1e6)) & 0xFFFFFFFF
 
@@ -134,7 +142,8 @@ class DriveNode(CanNode):
     """The emulated drive of ``joint`` (1..6); see the module docstring."""
 
     __slots__ = ("joint", "config", "_index", "_jump_max_rad", "_quick_stop_rad_s2", "_initial_position_rad",
-                 "_sp_counter", "_noise", "_bias", "_freeze", "missed_setpoints",
+                 "_sp_counter", "_noise", "_bias", "_freeze", "_report_lo_rad", "_report_hi_rad",
+                 "missed_setpoints",
                  # state of the application (_reset_application)
                  "machine", "servo", "_rng", "_pending", "target_rad", "_target_prev_rad", "_warning", "_fe_count",
                  "_setpoint_due_s", "_sync_due_s", "_heartbeat_due_s", "_model_s", "_active_errors",
@@ -154,6 +163,14 @@ class DriveNode(CanNode):
         self._noise = tuple(f for f in self.faults if f.kind is FaultKind.NOISE)
         self._bias = tuple(f for f in self.faults if f.kind is FaultKind.BIAS)
         self._freeze = tuple(f for f in self.faults if f.kind is FaultKind.FREEZE)
+        position = codec.message(f"DriveFeedback{joint}").get_signal_by_name(f"DF{joint}_ActualPos")
+        self._report_lo_rad, self._report_hi_rad = position.minimum, position.maximum
+        for f in self._bias:
+            if f.value + cfg.position_min_rad > position.maximum or f.value + cfg.position_max_rad < position.minimum:
+                raise UserError(
+                    f"--inject {f}: bias {f.value:g} rad puts joint {joint} outside {position.name}'s range "
+                    f"[{position.minimum:.6f}, {position.maximum:.6f}] at every position within its limits "
+                    f"[{cfg.position_min_rad:.6f}, {cfg.position_max_rad:.6f}]")
         self._handlers.update({
             ids.SYNC_ID: self._on_sync,
             ids.JOINT_SETPOINTS_ID: self._on_setpoints,
@@ -320,9 +337,21 @@ class DriveNode(CanNode):
         for f in self._noise:
             if f.active(now_s):
                 reported += f.value * self._rng.standard_normal()
+        if not self._report_lo_rad <= reported <= self._report_hi_rad:     # NaN too
+            reported = self._report_out_of_range(reported, counter)
         self._last_feedback = self.codec.encode_drive_feedback(
             self.joint, reported, self.statusword(), counter, self.target_rad - position)
         self._out.append(self._last_feedback)
+
+    def _report_out_of_range(self, reported_rad: float, counter: int) -> float:
+        """Fault on a position the DriveFeedback field cannot carry; the field's limit to report instead."""
+        hi = self._report_hi_rad
+        saturated = hi if reported_rad > hi else self._report_lo_rad
+        # EMCY_Info carries the unsaturated value where its 32 bits of urad can (injected noise can
+        # make any float, inf and NaN included).
+        info_rad = reported_rad if abs(reported_rad) <= _EMCY_INFO_MAX_RAD else saturated
+        self._fault(EMCY_POSITION_LIMIT, info_rad, counter)
+        return saturated
 
     def _step(self) -> None:
         state = self.machine.state

@@ -34,7 +34,12 @@ drop           wps     as for a drive
 Examples: ``drive3:drop@2.0s``, ``drive3:drop@2s+0.5s``, ``wps:ignition_fail=2``,
 ``wps:arc_loss@5.0s``, ``wps:arc_loss=0.3``, ``wps:wire_stick``, ``wps:gas_fault``,
 ``drive2:freeze@1.0s``, ``drive1:noise=1e-4``, ``drive1:bias=0.01``.
-Bad specs raise ``UserError`` naming the spec and what was expected.
+Bad specs raise ``UserError`` naming the spec and what was expected: every
+number must be finite, times and noise >= 0, durations > 0, counts whole >= 1.
+A reported position (with bias and noise) that DF<n>_ActualPos cannot carry
+is the drive's fault at run time (``drive.py``: saturated, POSITION_LIMIT);
+a bias that leaves that range at every position within the drive's limits
+is refused when the drive is built.
 """
 from __future__ import annotations
 
@@ -79,10 +84,12 @@ _WPS_KINDS = {FaultKind.DROP: _Value.NONE, FaultKind.IGNITION_FAIL: _Value.COUNT
               FaultKind.ARC_LOSS: _Value.OPTIONAL_SECONDS, FaultKind.WIRE_STICK: _Value.OPTIONAL_COUNT,
               FaultKind.GAS_FAULT: _Value.NONE}
 
+# Empty value and time parts match, so that the message names them.
 _SPEC_RE = re.compile(
-    r"^(?P<node>[a-z0-9]+):(?P<kind>[a-z_]+)(?:=(?P<value>[^@]+))?"
-    r"(?:@(?P<start>[^+]+)(?:\+(?P<duration>.+))?)?$")
-_TIME_RE = re.compile(r"^(?P<number>[0-9]*\.?[0-9]+(?:[eE][-+]?[0-9]+)?)(?P<unit>s|ms)?$")
+    r"^(?P<node>[a-z0-9]+):(?P<kind>[a-z_]+)(?:=(?P<value>[^@]*))?"
+    r"(?:@(?P<start>[^+]*)(?:\+(?P<duration>.*))?)?$")
+# No sign: times count from the node's start.
+_TIME_RE = re.compile(r"^(?P<number>(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][-+]?[0-9]+)?)(?P<unit>s|ms)?$")
 
 
 @dataclass(frozen=True)
@@ -117,6 +124,8 @@ def _parse_time(spec: str, field: str, text: str) -> float:
     if match is None:
         raise UserError(f"--inject {spec!r}: {field} must be a time such as 2.0s or 500ms, got {text!r}")
     seconds = float(match["number"]) * (1e-3 if match["unit"] == "ms" else 1.0)
+    if not math.isfinite(seconds):     # 1e999 overflows to inf
+        raise UserError(f"--inject {spec!r}: {field} must be finite, got {text!r}")
     if field == "duration" and seconds <= 0:
         raise UserError(f"--inject {spec!r}: duration must be > 0, got {text!r}")
     return seconds

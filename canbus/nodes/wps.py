@@ -4,9 +4,14 @@ Frames: receives NMT, ArcCommand (0x181), sends WpsStatus (0x188), EMCY
 (0x088), heartbeat (0x708). ArcCommand is *fresh* when it passes the codec
 checks (length, CRC, ranges) and its alive counter advances
 (``AliveCounter(max_delta=2)``); anything else is counted in ``rejected``.
+A repeated counter is dropped; a jump is dropped and the counter
+resynchronises on it, so a foreign frame costs the controller at most its
+next frame. An OFF that passes the codec checks is obeyed whatever its
+counter (a fail-safe receiver never refuses the safe state), but only a fresh
+one feeds the watchdog or acknowledges a fault.
 
 Sequence (``poll``; durations from the entry into the state; ``M`` the mode
-of the newest fresh ArcCommand):
+of the newest fresh ArcCommand, or of a later OFF):
 
 ==========  =================================================  ==========
 state       condition                                          next
@@ -239,10 +244,13 @@ class WpsNode(CanNode):
         rejection = self._alive.check(int(cmd.alive))
         if rejection is not None:
             self.rejected[rejection.reason] += 1
-            return
+            if int(cmd.mode) != _MODE_OFF:
+                return
         self.command = ArcCommand(
             ArcMode(int(cmd.mode)), float(cmd.current_a), float(cmd.voltage_v), float(cmd.wire_feed_m_min),
             float(cmd.crater_current_a), float(cmd.crater_voltage_v), float(cmd.crater_wire_feed_m_min))
+        if rejection is not None:     # an OFF is obeyed whatever its counter, but is not fresh
+            return
         self._fresh_s = now_s
         self._watchdog_due_s = due_s(now_s + self.config.watchdog_timeout_s)
 
