@@ -57,8 +57,9 @@ from weldemu.cell import Cell
 DEFAULT_PROGRAM = Path(__file__).resolve().parent.parent / "examples" / "line_380mm.toml"
 
 
-class _StopAfter(Exception):
-    """Raised by the progress hook to end a ``--seconds`` run."""
+class _StopAfter(BaseException):
+    """Raised by the progress hook to end a ``--seconds`` run (a BaseException: the controller's
+    fail-safe path turns every ``Exception`` of a tick into a fault)."""
 
 
 def _timed(samples: list[int], fn: Callable) -> Callable:

@@ -24,7 +24,10 @@ from enum import Enum
 from typing import NamedTuple, Sequence
 
 from canbus.ids import ArcMode  # the wire contract: the commands this sequencer emits
-from firmware_py.pattern.checks import in_range
+from firmware_py.pattern.checks import (ACCEL_MIN_MM_S2, AIR_SPEED_MIN_MM_S, BACK_STEP_MIN_MM, CURRENT_MIN_A,
+                                        STITCH_GAP_MIN_MM, STITCH_LENGTH_MIN_MM, TRAVEL_SPEED_MIN_MM_S,
+                                        VOLTAGE_MIN_V, WIRE_FEED_MIN_M_MIN, at_least, in_range, shown,
+                                        signal_max)
 from firmware_py.pattern.seam import TrapezoidMove, whole_ticks
 from weldemu.errors import UserError
 
@@ -88,14 +91,13 @@ class ArcSettings:
     arc_off_timeout_s: float = 0.5
 
     def validate(self, prefix: str = "arc") -> None:
-        in_range(prefix, "current_a", self.current_a, 0.0, 600.0, lo_open=True)
-        in_range(prefix, "voltage_v", self.voltage_v, 0.0, 60.0, lo_open=True)
-        in_range(prefix, "wire_feed_m_min", self.wire_feed_m_min, 0.0, 30.0, lo_open=True)
+        validate_setpoints(prefix, "ArcCmd_", self.current_a, self.voltage_v, self.wire_feed_m_min)
         in_range(prefix, "preflow_s", self.preflow_s, 0.0, 10.0)
         in_range(prefix, "ignition_timeout_s", self.ignition_timeout_s, 0.0, 10.0, lo_open=True)
         in_range(prefix, "ignition_retries", self.ignition_retries, 0, 9)
         in_range(prefix, "retract_s", self.retract_s, 0.0, 2.0)
-        in_range(prefix, "retract_wire_feed_m_min", self.retract_wire_feed_m_min, 0.0, 30.0)
+        in_range(prefix, "retract_wire_feed_m_min", self.retract_wire_feed_m_min, 0.0,
+                 signal_max("ArcCommand", "ArcCmd_WireFeed"))
         in_range(prefix, "burnback_s", self.burnback_s, 0.0, 2.0)
         in_range(prefix, "postflow_s", self.postflow_s, 0.0, 10.0)
         in_range(prefix, "arc_off_timeout_s", self.arc_off_timeout_s, 0.0, 5.0, lo_open=True)
@@ -124,18 +126,18 @@ class CraterSettings:
 
     def validate(self, prefix: str = "arc.crater") -> None:
         if self.mode not in CRATER_MODES:
-            raise UserError(f"{prefix}.mode: must be one of {'|'.join(CRATER_MODES)}, got {self.mode!r}")
+            raise UserError(f"{prefix}.mode: must be one of {'|'.join(CRATER_MODES)}, got {shown(self.mode)}")
         if self.mode == "back_step":
             in_range(prefix, "time_s", self.time_s, 0.0, 10.0)
         else:
             in_range(prefix, "time_s", self.time_s, 0.0, 10.0, lo_open=True)
-        in_range(prefix, "current_a", self.current_a, 0.0, 600.0, lo_open=True)
-        in_range(prefix, "voltage_v", self.voltage_v, 0.0, 60.0, lo_open=True)
-        if self.wire_feed_m_min is not None:
-            in_range(prefix, "wire_feed_m_min", self.wire_feed_m_min, 0.0, 30.0, lo_open=True)
+        validate_setpoints(prefix, "ArcCmd_Crater", self.current_a, self.voltage_v, self.wire_feed_m_min)
         in_range(prefix, "back_step_mm", self.back_step_mm, 0.0, 50.0, lo_open=self.mode == "back_step")
+        if self.mode == "back_step":
+            at_least(f"{prefix}.back_step_mm", self.back_step_mm, BACK_STEP_MIN_MM, "mm")
         if self.back_step_speed_mm_s is not None:
             in_range(prefix, "back_step_speed_mm_s", self.back_step_speed_mm_s, 0.0, 100.0, lo_open=True)
+            at_least(f"{prefix}.back_step_speed_mm_s", self.back_step_speed_mm_s, TRAVEL_SPEED_MIN_MM_S, "mm/s")
 
     def crater_wire_feed_m_min(self, arc: ArcSettings) -> float:
         if self.wire_feed_m_min is not None:
@@ -158,7 +160,7 @@ class ArcLossPolicy:
 
     def validate(self, prefix: str = "arc.loss") -> None:
         if self.mode not in ARC_LOSS_MODES:
-            raise UserError(f"{prefix}.mode: must be one of {'|'.join(ARC_LOSS_MODES)}, got {self.mode!r}")
+            raise UserError(f"{prefix}.mode: must be one of {'|'.join(ARC_LOSS_MODES)}, got {shown(self.mode)}")
         in_range(prefix, "overlap_mm", self.overlap_mm, 0.0, 99.9)
         in_range(prefix, "max_restarts", self.max_restarts, 0, 9)
 
@@ -176,6 +178,8 @@ class MotionSettings:
     air_speed_mm_s: float = 150.0
     accel_mm_s2: float = 1000.0
     approach_lift_mm: float = 0.0
+    # The controller's own following-error monitor (DriveFeedback position vs. the setpoint it answers).
+    following_error_limit_deg: float = 1.0
 
     @property
     def tick_s(self) -> float:
@@ -183,10 +187,34 @@ class MotionSettings:
 
     def validate(self, prefix: str = "motion") -> None:
         in_range(prefix, "tick_hz", self.tick_hz, *TICK_HZ_RANGE)
-        in_range(prefix, "travel_speed_mm_s", self.travel_speed_mm_s, 0.0, 100.0, lo_open=True)
+        validate_travel_speed(prefix, self.travel_speed_mm_s)
         in_range(prefix, "air_speed_mm_s", self.air_speed_mm_s, 0.0, 1000.0, lo_open=True)
+        at_least(f"{prefix}.air_speed_mm_s", self.air_speed_mm_s, AIR_SPEED_MIN_MM_S, "mm/s")
         in_range(prefix, "accel_mm_s2", self.accel_mm_s2, 0.0, 20000.0, lo_open=True)
+        at_least(f"{prefix}.accel_mm_s2", self.accel_mm_s2, ACCEL_MIN_MM_S2, "mm/s^2", "0.01 g")
         in_range(prefix, "approach_lift_mm", self.approach_lift_mm, 0.0, 200.0)
+        in_range(prefix, "following_error_limit_deg", self.following_error_limit_deg, 0.01, 45.0)
+
+
+def validate_travel_speed(prefix: str, travel_speed_mm_s: float) -> None:
+    """A weld travel speed (``prefix.travel_speed_mm_s``): (0, 100] mm/s, at least the sanity minimum."""
+    in_range(prefix, "travel_speed_mm_s", travel_speed_mm_s, 0.0, 100.0, lo_open=True)
+    at_least(f"{prefix}.travel_speed_mm_s", travel_speed_mm_s, TRAVEL_SPEED_MIN_MM_S, "mm/s",
+             "the slowest arc-welding travel")
+
+
+def validate_setpoints(prefix: str, signal_prefix: str, current_a: float, voltage_v: float,
+                       wire_feed_m_min: float | None) -> None:
+    """Weld or crater setpoints: within the ArcCommand signals ``signal_prefix`` + Current/Voltage/WireFeed
+    of the DBC and at least the sanity minimums (``wire_feed_m_min`` None: derived, checked by the caller)."""
+    in_range(prefix, "current_a", current_a, 0.0, signal_max("ArcCommand", signal_prefix + "Current"), lo_open=True)
+    at_least(f"{prefix}.current_a", current_a, CURRENT_MIN_A, "A")
+    in_range(prefix, "voltage_v", voltage_v, 0.0, signal_max("ArcCommand", signal_prefix + "Voltage"), lo_open=True)
+    at_least(f"{prefix}.voltage_v", voltage_v, VOLTAGE_MIN_V, "V")
+    if wire_feed_m_min is not None:
+        in_range(prefix, "wire_feed_m_min", wire_feed_m_min, 0.0,
+                 signal_max("ArcCommand", signal_prefix + "WireFeed"), lo_open=True)
+        at_least(f"{prefix}.wire_feed_m_min", wire_feed_m_min, WIRE_FEED_MIN_M_MIN, "m/min")
 
 
 # ---- layout ---------------------------------------------------------------------------
@@ -273,8 +301,12 @@ def validate_sections(sections: Sequence[StitchSection], prefix: str = "stitch")
     for k, sec in enumerate(sections):
         path = f"{prefix}.section[{k}]" if len(sections) > 1 else prefix
         in_range(path, "length_mm", sec.length_mm, 0.0, 10000.0, lo_open=True)
+        at_least(f"{path}.length_mm", sec.length_mm, STITCH_LENGTH_MIN_MM, "mm")
         if sec.pitch_mm <= sec.length_mm:
             raise UserError(f"{path}.pitch_mm: must exceed length_mm {sec.length_mm:g} (a gap > 0), got {sec.pitch_mm:g}")
+        if sec.pitch_mm - sec.length_mm < STITCH_GAP_MIN_MM:
+            raise UserError(f"{path}.pitch_mm: must leave a gap of at least {STITCH_GAP_MIN_MM:g} mm after "
+                            f"length_mm {sec.length_mm:g}, got {sec.pitch_mm:g}")
         if sec.count is not None:
             in_range(path, "count", sec.count, 1, 10000)
 
