@@ -22,13 +22,14 @@ from numpy.typing import NDArray
 from firmware_py.job import PassJob, plan_passes
 from firmware_py.kinematics import DHRobot, UnreachablePoseError
 from firmware_py.pattern.stitch import ArcFeedback, ArcMode, StitchState
-from firmware_py.program import Program
+from firmware_py.program import MAX_PASS_TICKS, Program
 from weldemu.errors import UserError
 
 Array = NDArray[np.float64]
 
 ARC_DETECT_S = 0.016          # the Yaskawa EH500 figure (shared/notes/welding.md)
-MAX_PASS_TICKS = 50_000_000   # a runaway guard (13.9 h at 1 kHz), not a limit users meet
+# MAX_PASS_TICKS (firmware_py.program): loading refuses a pass whose estimated ticks exceed it, and
+# the estimate bounds the dry run from above, so here it is only the runaway guard.
 
 
 class PreflightError(UserError):

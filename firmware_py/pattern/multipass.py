@@ -20,6 +20,7 @@ from typing import Callable, Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from firmware_py.pattern.checks import at_least, shown
 from firmware_py.pattern.seam import Seam
 from firmware_py.transforms import rotx
 from weldemu.errors import UserError
@@ -31,7 +32,12 @@ ORDERS = ("left_to_right", "right_to_left", "alternating", "outside_in")
 WALL_SIDES = ("left", "right")
 COUNT_TOL = 1e-9            # (W - w)/step within this of an integer counts as that integer
 LAYERS_MAX = 50
-BEADS_MAX = 100
+BEADS_MAX = 100             # per layer
+# Sanity minimums (docs/program.md, "Validation limits"): a bead narrower than 1 mm or a layer
+# thinner than 0.5 mm is a typo; at 1e-9 mm the bead count of a layer alone would not fit in memory.
+BEAD_WIDTH_MIN_MM = 1.0
+LAYER_HEIGHT_MIN_MM = 0.5
+LEG_MIN_MM = 1.0
 
 
 @dataclass(frozen=True)
@@ -69,7 +75,9 @@ class VGroove:
         _check(label("angle_deg"), self.angle_deg, 0.0, 150.0, lo_open=False, hi_open=True)
         _check(label("root_gap_mm"), self.root_gap_mm, 0.0, 30.0)
         _check(label("bead_width_mm"), self.bead_width_mm, 0.0, 50.0, lo_open=True)
+        at_least(label("bead_width_mm"), self.bead_width_mm, BEAD_WIDTH_MIN_MM, "mm")
         _check(label("layer_height_mm"), self.layer_height_mm, 0.0, 20.0, lo_open=True)
+        at_least(label("layer_height_mm"), self.layer_height_mm, LAYER_HEIGHT_MIN_MM, "mm")
         _check(label("overlap"), self.overlap, 0.0, 1.0, hi_open=True)
         _check(label("layers"), self.layers, 1, LAYERS_MAX)
         _check(label("shrink_per_layer"), self.shrink_per_layer, 0.0, 0.5)
@@ -77,6 +85,14 @@ class VGroove:
             _check(label(f"measured_widths_mm[{i}]"), width, 0.0, 200.0, lo_open=True)
         if self.angle_deg == 0.0 and self.root_gap_mm == 0.0:
             raise UserError(f"{label('root_gap_mm')}: a 0 deg groove needs a root gap > 0, got 0")
+        for layer in range(1, self.layers + 1):     # the plan's bead count, before any bead is laid out
+            width = layer_width_mm(self, layer)
+            beads = pass_count(width, self.bead_width_mm, self.overlap)
+            if beads > BEADS_MAX:
+                raise UserError(f"{label('bead_width_mm')}: {self.bead_width_mm:g} mm beads at overlap "
+                                f"{self.overlap:g} need {beads} beads for the {width:g} mm width of layer "
+                                f"{layer}, above {BEADS_MAX}; raise {label('bead_width_mm')}, lower "
+                                f"{label('overlap')} or {label('layers')}")
 
 
 @dataclass(frozen=True)
@@ -106,12 +122,14 @@ class Fillet:
 
     def validate(self, label: Label = lambda f: f"multipass.{f}") -> None:
         _check(label("leg_mm"), self.leg_mm, 0.0, 50.0, lo_open=True)
+        at_least(label("leg_mm"), self.leg_mm, LEG_MIN_MM, "mm")
         if self.leg2_mm is not None:
             _check(label("leg2_mm"), self.leg2_mm, 0.0, 50.0, lo_open=True)
+            at_least(label("leg2_mm"), self.leg2_mm, LEG_MIN_MM, "mm")
         _check(label("layers"), self.layers, 1, 10)
         _check(label("work_angle_spread_deg"), self.work_angle_spread_deg, 0.0, 60.0)
         if self.wall_side not in WALL_SIDES:
-            raise UserError(f"{label('wall_side')}: must be one of {'|'.join(WALL_SIDES)}, got {self.wall_side!r}")
+            raise UserError(f"{label('wall_side')}: must be one of {'|'.join(WALL_SIDES)}, got {shown(self.wall_side)}")
 
 
 def _check(label: str, value: float, lo: float, hi: float,
@@ -119,7 +137,8 @@ def _check(label: str, value: float, lo: float, hi: float,
     ok = (value > lo if lo_open else value >= lo) and (value < hi if hi_open else value <= hi)
     if not ok or value != value:
         interval = f"{'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"
-        raise UserError(f"{label}: must be in {interval}, got {value:g}")
+        shown_value = shown(value) if isinstance(value, int) else f"{value:g}"   # a 400-digit --layers has no :g
+        raise UserError(f"{label}: must be in {interval}, got {shown_value}")
 
 
 # ---- V-groove: the report's section 6.2/6.3 -------------------------------------------

@@ -17,7 +17,7 @@ import math
 from dataclasses import dataclass, field, fields
 from typing import Any, Mapping
 
-from firmware_py.pattern.checks import as_float, as_str, as_vector, in_range
+from firmware_py.pattern.checks import at_least, as_float, as_str, as_vector, in_range, shown, shown_key
 from weldemu.errors import UserError
 
 PATTERNS = ("none", "sine", "triangle", "trapezoid", "circular", "figure8", "l_type", "custom")
@@ -26,13 +26,18 @@ WALL_SIDES = ("left", "right")
 
 # Industrial ranges (docs/pattern.md, shared/notes/welding.md).
 AMPLITUDE_MAX_MM = 20.0          # seed target: 1 um TCP error "at 20 mm"
+AMPLITUDE_MIN_MM = 0.1           # a narrower weave is no weave (and the shapes divide by it)
 FREQUENCY_MAX_HZ = 5.0           # Yaskawa 0.1-5.0 Hz; FANUC examples 0.5-3 Hz
+FREQUENCY_MIN_HZ = 0.1           # the bottom of Yaskawa's range
 PITCH_MAX_MM = 100.0
 DWELL_MAX_S = 2.0                # Hyundai dwell timer 0-2 s
 OFFSET_MAX_MM = 20.0             # bias, longitudinal amplitude, custom points
 LEG_MAX_MM = 25.0                # Hyundai L-type wall / other side 1-25 mm
+L_LEG_MIN_MM = AMPLITUDE_MIN_MM
+L_ANGLE_MIN_DEG = 10.0           # the L legs' included angle: nearer 0 or 180 deg they fold onto a line
 ANGLE_MAX_DEG = 90.0             # Yaskawa travel angle +-90 deg; tilt likewise
 ACCEL_MAX_MM_S2 = 50_000.0       # ~5 g: above any arc-welding wrist rating
+ACCEL_MIN_MM_S2 = 100.0          # 0.01 g, as the carrier's minimum
 ACCEL_DEFAULT_MM_S2 = 10_000.0   # ~1 g: sine 5 Hz up to 10 mm amplitude
 POINTS_MAX = 32                  # fixed-size table on the target
 SAMPLES_PER_CYCLE_MIN = 20       # below this the tick sampling distorts the shape
@@ -125,7 +130,7 @@ class WeaveParams:
         known = {f.name for f in fields(cls)}
         for key in table:
             if key not in known:
-                raise UserError(f"{prefix}.{key}: unknown key (known: {', '.join(sorted(known))})")
+                raise UserError(f"{prefix}.{shown_key(key)}: unknown key (known: {', '.join(sorted(known))})")
         kwargs: dict[str, Any] = {}
         for key, value in table.items():
             path = f"{prefix}.{key}"
@@ -151,11 +156,11 @@ class WeaveParams:
         """
         p = prefix
         if self.pattern not in PATTERNS:
-            raise UserError(f"{p}.pattern: must be one of {'|'.join(PATTERNS)}, got {self.pattern!r}")
+            raise UserError(f"{p}.pattern: must be one of {'|'.join(PATTERNS)}, got {shown(self.pattern)}")
         if self.dwell_mode not in DWELL_MODES:
-            raise UserError(f"{p}.dwell_mode: must be one of {'|'.join(DWELL_MODES)}, got {self.dwell_mode!r}")
+            raise UserError(f"{p}.dwell_mode: must be one of {'|'.join(DWELL_MODES)}, got {shown(self.dwell_mode)}")
         if self.l_wall_side not in WALL_SIDES:
-            raise UserError(f"{p}.l_wall_side: must be one of {'|'.join(WALL_SIDES)}, got {self.l_wall_side!r}")
+            raise UserError(f"{p}.l_wall_side: must be one of {'|'.join(WALL_SIDES)}, got {shown(self.l_wall_side)}")
         if not self.enabled:
             return
         if not (tick_s > 0.0):
@@ -163,12 +168,14 @@ class WeaveParams:
         if not (travel_speed_mm_s > 0.0):
             raise UserError(f"motion.travel_speed_mm_s: must be > 0 for weaving, got {travel_speed_mm_s:g}")
         in_range(p, "amplitude_mm", self.amplitude_mm, 0.0, AMPLITUDE_MAX_MM, lo_open=True)
+        at_least(f"{p}.amplitude_mm", self.amplitude_mm, AMPLITUDE_MIN_MM, "mm")
         if (self.frequency_hz is None) == (self.pitch_mm is None):
             raise UserError(f"{p}: give exactly one of frequency_hz and pitch_mm, "
                             f"got frequency_hz={self.frequency_hz}, pitch_mm={self.pitch_mm}")
         f_max_hz = min(FREQUENCY_MAX_HZ, 1.0 / (SAMPLES_PER_CYCLE_MIN * tick_s))
         if self.frequency_hz is not None:
             in_range(p, "frequency_hz", self.frequency_hz, 0.0, f_max_hz, lo_open=True)
+            at_least(f"{p}.frequency_hz", self.frequency_hz, FREQUENCY_MIN_HZ, "Hz")
         else:
             pitch_min_mm = travel_speed_mm_s / f_max_hz
             in_range(p, "pitch_mm", self.pitch_mm, pitch_min_mm, PITCH_MAX_MM,
@@ -185,6 +192,7 @@ class WeaveParams:
         in_range(p, "travel_angle_deg", self.travel_angle_deg, -ANGLE_MAX_DEG, ANGLE_MAX_DEG)
         in_range(p, "bias_mm", self.bias_mm, -OFFSET_MAX_MM, OFFSET_MAX_MM)
         in_range(p, "max_lateral_accel_mm_s2", self.max_lateral_accel_mm_s2, 0.0, ACCEL_MAX_MM_S2, lo_open=True)
+        at_least(f"{p}.max_lateral_accel_mm_s2", self.max_lateral_accel_mm_s2, ACCEL_MIN_MM_S2, "mm/s^2", "0.01 g")
         if self.pattern == "l_type":
             self._validate_l_type(p)
         if self.pattern == "custom":
@@ -198,7 +206,11 @@ class WeaveParams:
             value = getattr(self, name)
             if value is not None:
                 in_range(p, name, value, 0.0, LEG_MAX_MM, lo_open=True)
+                at_least(f"{p}.{name}", value, L_LEG_MIN_MM, "mm")
         in_range(p, "l_angle_deg", self.l_angle_deg, 0.0, 180.0, lo_open=True, hi_open=True)
+        if not L_ANGLE_MIN_DEG <= self.l_angle_deg <= 180.0 - L_ANGLE_MIN_DEG:
+            raise UserError(f"{p}.l_angle_deg: must be at least {L_ANGLE_MIN_DEG:g} deg from 0 and 180 "
+                            f"(the legs fold onto one line), got {self.l_angle_deg:g}")
         in_range(p, "l_wall_bias_mm", self.l_wall_bias_mm, -OFFSET_MAX_MM, OFFSET_MAX_MM)
         if (self.l_wall_vector is None) != (self.l_floor_vector is None):
             raise UserError(f"{p}.l_floor_vector: give both l_wall_vector and l_floor_vector or neither")
@@ -236,6 +248,6 @@ def _as_points(path: str, value: Any) -> tuple[WeavePoint, ...]:
             raise UserError(f"{q}: must be a table, got {type(item).__name__}")
         for key in item:
             if key not in known:
-                raise UserError(f"{q}.{key}: unknown key (known: {', '.join(sorted(known))})")
+                raise UserError(f"{q}.{shown_key(key)}: unknown key (known: {', '.join(sorted(known))})")
         out.append(WeavePoint(**{k: as_float(f"{q}.{k}", v) for k, v in item.items()}))
     return tuple(out)

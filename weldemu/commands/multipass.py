@@ -4,8 +4,8 @@ from __future__ import annotations
 import argparse
 import json
 
-from firmware_py.pattern.multipass import (ORDERS, WALL_SIDES, Fillet, VGroove, passes_as_rows,
-                                           plan_fillet, plan_v_groove)
+from firmware_py.pattern.multipass import (BEAD_WIDTH_MIN_MM, LAYER_HEIGHT_MIN_MM, LEG_MIN_MM, ORDERS, WALL_SIDES,
+                                           Fillet, VGroove, passes_as_rows, plan_fillet, plan_v_groove)
 from weldemu.errors import UserError
 
 HELP = "plan multi-pass bead offsets (y across, z up from the root, mm) for a V-groove or fillet"
@@ -22,14 +22,15 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--groove", choices=("v", "fillet"), default="v", help="groove type (default v)")
     parser.add_argument("--angle-deg", type=float, help="V: included groove angle α")
     parser.add_argument("--root-gap-mm", type=float, help="V: root gap G")
-    parser.add_argument("--bead-width-mm", type=float, help="V: bead width w")
-    parser.add_argument("--layer-height-mm", type=float, help="V: layer height h")
+    parser.add_argument("--bead-width-mm", type=float, help=f"V: bead width w, at least {BEAD_WIDTH_MIN_MM:g}")
+    parser.add_argument("--layer-height-mm", type=float, help=f"V: layer height h, at least {LAYER_HEIGHT_MIN_MM:g}")
     parser.add_argument("--overlap", type=float, help="V: bead overlap ratio ov in [0, 1)")
     parser.add_argument("--layers", type=int, help="number of layers")
     parser.add_argument("--shrink-per-layer", type=float, default=0.0,
                         help="V: transverse shrinkage, width × (1-k)^(n-1) (default 0)")
-    parser.add_argument("--leg-mm", type=float, help="fillet: floor leg (both legs if --leg2-mm is absent)")
-    parser.add_argument("--leg2-mm", type=float, help="fillet: wall leg (unequal-leg fillet)")
+    parser.add_argument("--leg-mm", type=float,
+                        help=f"fillet: floor leg (both legs if --leg2-mm is absent), at least {LEG_MIN_MM:g}")
+    parser.add_argument("--leg2-mm", type=float, help=f"fillet: wall leg (unequal-leg fillet), at least {LEG_MIN_MM:g}")
     parser.add_argument("--wall-side", choices=WALL_SIDES, default="left", help="fillet: wall on +y (left) or -y")
     parser.add_argument("--order", choices=ORDERS, default="left_to_right", help="pass order within a layer")
     parser.add_argument("--json", action="store_true", help='print {"passes": [{layer, index, y_mm, z_mm}, ...]}')
