@@ -14,6 +14,8 @@ no check beyond their end points, which are the passes' start and end.
 """
 from __future__ import annotations
 
+from array import array
+
 from dataclasses import dataclass
 
 import numpy as np
@@ -28,6 +30,7 @@ from weldemu.errors import UserError
 Array = NDArray[np.float64]
 
 ARC_DETECT_S = 0.016          # the Yaskawa EH500 figure (shared/notes/welding.md)
+_POSE_CHUNK = 8192             # poses a dry run keeps as lists before packing them into an array
 # MAX_PASS_TICKS (firmware_py.program): loading refuses a pass whose estimated ticks exceed it, and
 # the estimate bounds the dry run from above, so here it is only the runaway guard.
 
@@ -98,20 +101,27 @@ def dry_run(program: Program, job: PassJob) -> tuple[Array, Array]:
     """(poses (N, 4, 4) m, s_mm (N,)) of one pass with the nominal power source."""
     runtime = job.runtime(program)
     source = NominalPowerSource(program.motion.tick_s)
-    poses = [runtime.start_pose()]
-    s_mm = [job.stitches[0].start_mm]
+    # Poses go into arrays a chunk at a time: as nested lists a long pass would take ~2 KB a tick.
+    chunks: list[Array] = []
+    pending = [runtime.start_pose()]
+    s_mm = array("d", [job.stitches[0].start_mm])
     mode = ArcMode.OFF
     while not runtime.finished:
         cmd, pose = runtime.step(source.feedback(mode))
         mode = cmd.mode
-        poses.append(pose)
+        pending.append(pose)
         s_mm.append(cmd.s_mm)
-        if len(poses) > MAX_PASS_TICKS:
-            raise PreflightError(f"{job.label}: does not finish within {MAX_PASS_TICKS} ticks")
+        if len(pending) == _POSE_CHUNK:
+            chunks.append(np.array(pending))
+            pending = []
+            if len(s_mm) > MAX_PASS_TICKS:
+                raise PreflightError(f"{job.label}: does not finish within {MAX_PASS_TICKS} ticks")
     if runtime.sequencer.state is StitchState.FAULT:
         raise PreflightError(f"{job.label}: the sequence faults even with a nominal power source "
                              f"({runtime.sequencer.fault.value})")
-    return np.array(poses), np.array(s_mm)
+    if pending:
+        chunks.append(np.array(pending))
+    return np.concatenate(chunks), np.frombuffer(s_mm, dtype=np.float64)
 
 
 def _check_rates(job: PassJob, q: Array, s_mm: Array, robot: DHRobot, tick_s: float) -> tuple[float, float]:
