@@ -11,8 +11,16 @@ Three kinds, chosen by :func:`open_console_port`:
 - ``socket://HOST:PORT``: *served*: the controller listens on HOST:PORT,
   which must be a loopback address (127.0.0.0/8, ::1, localhost; anything
   else is refused), and the operator's pyserial client opens the same URL
-  (pyserial's ``socket://`` is a client). One client at a time; a second is
-  told so and closed. PORT 0 picks a free port (``.address``).
+  (pyserial's ``socket://`` is a client). One client at a time is *the*
+  console. A new connection replaces a dead one (closed with nothing left
+  to read, or reset); otherwise it is told the console is busy
+  and kept open, read only for Ctrl-X, which is passed on as an E-stop (an
+  E-stop is never refused for being on the wrong connection), until it
+  closes (at most ``MAX_WAITING``, the oldest goes). PORT 0 picks a free port
+  (``.address``). Receive buffers are small (``RECEIVE_BUFFER_BYTES``): a
+  client flooding the console is held back by TCP in its own buffers, and
+  the controller's side never holds more than ~0.13 s of input ahead of a
+  Ctrl-X.
 - any other pyserial URL or device (``/dev/ttyUSB0``, ``rfc2217://...``,
   ``loop://``), opened with ``serial.serial_for_url(timeout=0,
   write_timeout=0)`` (handlers without a file descriptor write plainly). A SerialException (adapter unplugged) is a
@@ -21,7 +29,9 @@ Three kinds, chosen by :func:`open_console_port`:
 
 Every port: ``read(max_bytes)`` returns at once (b"" when nothing waits or
 nobody is connected), ``write(data)`` writes what fits now and returns the
-count (0 when disconnected), ``connected`` says whether a peer is there.
+count (0 when disconnected), ``connected`` says whether a peer is there and
+``sessions`` counts the peers that came (a new count: a new peer, even one
+that replaced the last without a gap).
 """
 from __future__ import annotations
 
@@ -41,11 +51,17 @@ from weldemu.errors import UserError
 
 BAUDRATE = 115200
 REOPEN_S = 1.0
-BUSY_REPLY = b"error:6 console already in use by another client\r\n"
+BUSY_REPLY = (b"error:6 console already in use by another client; only Ctrl-X (emergency stop) is read "
+              b"from this connection\r\n")
+ESTOP_PASSED_REPLY = b"[MSG:emergency stop passed to the console]\r\n"
+ESTOP = b"\x18"
+MAX_WAITING = 4                  # connections told "busy" kept open for their Ctrl-X (the oldest goes)
+RECEIVE_BUFFER_BYTES = 4096      # the kernel doubles it: ~8 KiB, 128 ticks of input at 64 bytes a tick
 
 
 class ConsolePort(Protocol):
     description: str
+    sessions: int
 
     @property
     def connected(self) -> bool: ...
@@ -67,24 +83,30 @@ class PtyPort:
         os.close(slave)
         os.set_blocking(self._master, False)
         self._connected = False
+        self.sessions = 0
         self.description = f"pty {self.path}"
 
     @property
     def connected(self) -> bool:
         return self._connected
 
+    def _peer(self) -> None:
+        if not self._connected:
+            self._connected = True
+            self.sessions += 1
+
     def read(self, max_bytes: int) -> bytes:
         try:
             data = os.read(self._master, max_bytes)
         except BlockingIOError:
-            self._connected = True
+            self._peer()
             return b""
         except OSError as exc:
             if exc.errno != errno.EIO:
                 raise
             self._connected = False      # no process holds the slave open
             return b""
-        self._connected = True
+        self._peer()
         return data
 
     def write(self, data: bytes) -> int:
@@ -125,22 +147,25 @@ def loopback_address(url: str) -> tuple[str, int]:
 
 
 class ServedSocketPort:
-    """A TCP server on a loopback address for one pyserial ``socket://`` client at a time."""
+    """A TCP server on a loopback address for one pyserial ``socket://`` client at a time (module docstring)."""
 
     def __init__(self, url: str) -> None:
         host, port = loopback_address(url)
         family = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)[0][0]
         self._server = socket.socket(family, socket.SOCK_STREAM)
         self._server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        self._server.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECEIVE_BUFFER_BYTES)   # inherited
         try:
             self._server.bind((host, port))
         except OSError as exc:
             self._server.close()
             raise UserError(f"--console: cannot listen on {host}:{port} ({exc.strerror})") from None
-        self._server.listen(1)
+        self._server.listen(MAX_WAITING + 1)
         self._server.setblocking(False)
         self.address = self._server.getsockname()[:2]
         self._client: socket.socket | None = None
+        self._waiting: list[socket.socket] = []      # told busy; read for Ctrl-X only
+        self.sessions = 0
         self.description = f"socket://{self.address[0]}:{self.address[1]} (served, loopback)"
 
     @property
@@ -153,31 +178,53 @@ class ServedSocketPort:
                 conn, _ = self._server.accept()
             except BlockingIOError:
                 return
-            if self._client is not None:
-                conn.setblocking(False)
-                try:
-                    conn.send(BUSY_REPLY)
-                except OSError:
-                    pass
-                conn.close()
-                continue
             conn.setblocking(False)
             conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-            self._client = conn
+            if self._client is not None and _at_end(self._client):
+                self._drop()                 # a reconnect: the new connection replaces the dead one
+            if self._client is None:
+                self._client = conn
+                self.sessions += 1
+                continue
+            _send_quietly(conn, BUSY_REPLY)
+            self._waiting.append(conn)
+            if len(self._waiting) > MAX_WAITING:
+                self._waiting.pop(0).close()
 
     def read(self, max_bytes: int) -> bytes:
+        """The client's bytes, after an ESTOP byte when a waiting connection sent Ctrl-X."""
         self._accept()
+        estop = self._read_waiting(max_bytes)
         if self._client is None:
-            return b""
+            return ESTOP if estop else b""
         try:
             data = self._client.recv(max_bytes)
         except BlockingIOError:
-            return b""
+            data = None
         except OSError:
             data = b""
-        if not data:
+        if data == b"":
             self._drop()
-        return data
+        data = data or b""
+        return ESTOP + data if estop else data
+
+    def _read_waiting(self, max_bytes: int) -> bool:
+        """Read every waiting connection (its bytes are dropped); True if one sent Ctrl-X."""
+        estop = False
+        for conn in list(self._waiting):
+            try:
+                data = conn.recv(max_bytes)
+            except BlockingIOError:
+                continue
+            except OSError:
+                data = b""
+            if not data:
+                self._waiting.remove(conn)
+                conn.close()
+            elif ESTOP in data:
+                estop = True
+                _send_quietly(conn, ESTOP_PASSED_REPLY)
+        return estop
 
     def write(self, data: bytes) -> int:
         if self._client is None:
@@ -196,9 +243,30 @@ class ServedSocketPort:
         self._client = None
 
     def close(self) -> None:
+        for conn in self._waiting:
+            conn.close()
+        self._waiting.clear()
         if self._client is not None:
-            self._drop()
+            self._client.close()
+            self._client = None
         self._server.close()
+
+
+def _at_end(conn: socket.socket) -> bool:
+    """The peer has closed (or reset) and nothing is left to read."""
+    try:
+        return conn.recv(1, socket.MSG_PEEK) == b""
+    except BlockingIOError:
+        return False
+    except OSError:
+        return True
+
+
+def _send_quietly(conn: socket.socket, data: bytes) -> None:
+    try:
+        conn.send(data)
+    except OSError:
+        pass
 
 
 class UrlPort:
@@ -209,6 +277,7 @@ class UrlPort:
         self.description = url
         self._serial: serial.SerialBase | None = None
         self._next_open_s = 0.0
+        self.sessions = 0
         try:
             self._open()
         except (serial.SerialException, ValueError) as exc:
@@ -224,6 +293,7 @@ class UrlPort:
             self._fileno = None
             ser.write_timeout = None
         self._serial = ser
+        self.sessions += 1
 
     @property
     def connected(self) -> bool:

@@ -66,6 +66,7 @@ class ErrorCode(enum.IntEnum):
     OUT_OF_RANGE = 13       # a $WEAVE value rejected by the program file's limits
     NOT_WEAVING = 14        # $WEAVE on a pass without weaving
     NOT_SUPPORTED = 15      # a command this console mode does not offer
+    INTERNAL = 16           # a command failed unexpectedly (a bug): the message names the exception
 
 
 class ConsoleError(Exception):
@@ -159,7 +160,8 @@ COMMANDS: dict[str, str] = {
     "RUN": "$RUN  weld the loaded program",
     "STOP": "$STOP  controlled end: crater, arc off, home",
     "STATUS": "$STATUS  detailed state",
-    "WEAVE": "$WEAVE key=value ...  change the weave at the next cycle (" + ", ".join(WEAVE_KEYS) + ")",
+    "WEAVE": "$WEAVE key=value ...  change the weave: checked for the rest of the pass, blended in at a cycle "
+             "boundary (" + ", ".join(WEAVE_KEYS) + ")",
     "PARAM": "$PARAM  current parameters",
     "FAULTS": "$FAULTS  fault, EMCY and console event history",
     "CLEAR": "$CLEAR  clear a latched fault",
@@ -202,8 +204,10 @@ def parse_weave_arguments(argument: str) -> dict[str, float]:
 
 def _ascii(text: str) -> bytes:
     """One reply line's bytes: printable ASCII only (messages may quote user text or use unicode)."""
-    clean = "".join(c if 0x20 <= ord(c) < 0x7F else "?" for c in text.replace("\n", " "))
-    return clean.encode("ascii") + EOL
+    text = text.replace("\n", " ")
+    if not (text.isascii() and text.isprintable()):       # the usual case checks in C
+        text = "".join(c if 0x20 <= ord(c) < 0x7F else "?" for c in text)
+    return text.encode("ascii") + EOL
 
 
 def ok_line() -> bytes:

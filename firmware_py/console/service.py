@@ -4,17 +4,26 @@
 ``run(progress)`` hook, or the idle loop of ``weldemu serve``). One call
 reads at most ``max_bytes_per_tick`` bytes (64: more than a 115200-baud
 line delivers in 1 ms, so a burst is never lost, and a flood costs at most
-that much work per tick), acts on every complete event, and writes what
-the port takes now; the rest of the reply waits in a bounded buffer
-(``MAX_PENDING_BYTES``, beyond which replies are dropped and counted). The
-loop never waits on the console.
+that much work per tick), acts on every complete event, and writes at most
+``MAX_WRITE_PER_POLL`` bytes of what waits; the rest of the reply waits in a
+bounded buffer (``MAX_PENDING_BYTES``, beyond which replies are dropped and
+counted). The loop never waits on the console, and a real-time character
+costs a bounded amount: every ``?`` of one poll is answered with the same
+status line, computed once; repeated ``!``, ``~`` and Ctrl-X are logged once.
 
 Real-time characters act on the controller for the *next* tick:
 Ctrl-X → :meth:`Controller.request_stop` ("estop": ArcCommand OFF and quick
 stop in that tick), ``!``/``~`` → :meth:`Controller.set_feed_hold`. Line
 commands are in :mod:`firmware_py.console.protocol`; ``$LOAD`` and pre-flight
 run only while no weld runs (they are refused otherwise), so their cost
-never lands in a welding tick.
+never lands in a welding tick. Any exception of a command becomes its error
+line (the console keeps serving).
+
+``$WEAVE`` is answered once the change is proven for the rest of the pass
+(:mod:`firmware_py.console.weave_check`): at once on emulated time with
+in-process nodes (nothing in the cell sees the wall clock, so the loop may
+wait), else by a worker thread on a copy of the pass while the loop goes
+on; lines after it wait for its answer (real-time characters do not).
 
 Disconnects (pty slave closed, socket client gone, serial adapter lost)
 change nothing in the weld: it continues; the event goes to stderr and to
@@ -23,7 +32,10 @@ change nothing in the weld: it continues; the event goes to stderr and to
 from __future__ import annotations
 
 import sys
+import threading
+from collections import deque
 from collections.abc import Callable
+from dataclasses import dataclass, field, replace
 from pathlib import Path, PurePosixPath
 from typing import TextIO
 
@@ -31,14 +43,69 @@ from firmware_py.console.port import ConsolePort
 from firmware_py.console.protocol import (COMMANDS, REALTIME_HELP, BadLine, Command, ConsoleError, ErrorCode,
                                           Line, LineAssembler, Realtime, error_line, info_line, ok_line,
                                           parse_command, parse_weave_arguments, status_line)
+from firmware_py.console.weave_check import ChangeTooLate, check_rest_of_pass
 from firmware_py.controller import Controller
-from firmware_py.preflight import FlightPlan, PreflightError, preflight
+from firmware_py.job import PassRuntime
+from firmware_py.kinematics import DHRobot
+from firmware_py.pattern.params import WeaveParams
+from firmware_py.pattern.stitch import ArcMode
+from firmware_py.pattern.weave import CHANGE_RAMP_S
+from firmware_py.preflight import FlightPlan, preflight
 from firmware_py.program import load_program
 from firmware_py.sequencer import CellState
 from weldemu.errors import UserError
+from weldemu.signals import Interrupted
 
 MAX_BYTES_PER_TICK = 64
 MAX_PENDING_BYTES = 65536
+MAX_WRITE_PER_POLL = 4096        # 4 MB/s: more than any serial line takes, a bounded copy per tick
+MAX_QUEUED_LINES = 256           # lines waiting for a $WEAVE check's answer; beyond, refused (busy)
+MAX_QUEUED_LINES_PER_POLL = 8    # waiting lines answered a poll once the check is done
+MAX_EVENTS = 1000                # the newest events kept for the report (all are counted)
+# A worker check holds the GIL in slices this long (the default 5 ms would delay a tick by as
+# much): the loop waits at most about this for it when it wakes.
+CHECK_SWITCH_INTERVAL_S = 1e-4
+MAX_CHECK_ATTEMPTS = 3           # a worker check that missed its cycle boundary is redone, with more lead
+_REPLY_LATER = object()          # a command's answer comes when its work is done
+# The constant replies, made once (a flood of real-time characters costs appends, not formatting).
+_HELP_LINES = b"".join(info_line("HELP", text) for text in (*COMMANDS.values(), *REALTIME_HELP))
+_ESTOP_LINE = info_line("MSG", "emergency stop")
+_RESUME_LINE = info_line("MSG", "resume")
+_IGNORED_LINES = {rt: info_line("MSG", f"{rt.name.lower()} ignored: no weld running") for rt in Realtime}
+
+
+@dataclass
+class _WeaveCheck:
+    """A ``$WEAVE`` change being proven on a copy of the pass (see :meth:`ConsoleService._cmd_weave`)."""
+
+    text: str                          # the changes as the operator gave them ("bias_mm=1")
+    changes: dict[str, float | None]
+    pass_index: int                    # the pass it is for
+    holds: int                         # feed holds of the run when it started
+    attempt: int
+    snapshot: PassRuntime              # the copy, with the change requested on it for ``at_cycle``
+    params: WeaveParams
+    at_cycle: int
+    snapshot_cycles: int               # the live weave's completed cycles at the copy
+    # What the dry run starts from: the live values of the copy's tick (the loop changes them).
+    q_rad: list[float]
+    arc_mode: ArcMode
+    arc_established: bool
+    robot: DHRobot
+    tick_s: float
+    cancel: threading.Event = field(default_factory=threading.Event)
+    thread: threading.Thread | None = None
+    error: Exception | None = None
+
+    def run(self) -> None:
+        """The dry run (in the worker thread or inline); its outcome lands in ``error``."""
+        try:
+            check_rest_of_pass(self.snapshot, self.q_rad, self.arc_mode, self.arc_established, self.robot,
+                               self.tick_s, self.cancel)
+        except Interrupted:          # serve's stop signal (inline only: signals reach the main thread)
+            raise
+        except Exception as exc:     # noqa: BLE001 - reported by the console in the main thread
+            self.error = exc
 
 
 def resolve_program_path(program_dir: Path, text: str) -> Path:
@@ -68,13 +135,15 @@ class ConsoleService:
 
     ``program_dir``: where ``$LOAD`` may read (None: ``$LOAD`` not offered).
     ``can_run``: ``$RUN`` starts runs (``weldemu serve``); False when the
-    console rides along one ``weldemu run``. ``now_s``: the clock of the
-    event log (the controller's while one is attached).
+    console rides along one ``weldemu run``. ``idle_clock``: the clock of
+    the event log while no controller is attached. ``weave_check_thread``:
+    run ``$WEAVE`` checks in a worker thread (None: unless the controller
+    runs on emulated time with in-process nodes).
     """
 
     def __init__(self, port: ConsolePort, program_dir: Path | None = None, *, can_run: bool = True,
                  max_bytes_per_tick: int = MAX_BYTES_PER_TICK, log: TextIO | None = None,
-                 idle_clock: Callable[[], float] | None = None) -> None:
+                 idle_clock: Callable[[], float] | None = None, weave_check_thread: bool | None = None) -> None:
         self.port = port
         self.program_dir = program_dir
         self.can_run = can_run
@@ -86,25 +155,40 @@ class ConsoleService:
         self.plan_name: str | None = None
         self.latched_fault: str | None = None
         self.run_requested = False
-        self.events: list[dict[str, object]] = []
+        self.events: deque[dict[str, object]] = deque(maxlen=MAX_EVENTS)
+        self.events_total = 0
         self.dropped_output_bytes = 0
         self.bytes_in = 0
+        self.weave_check_thread = weave_check_thread
         self._log_stream = log          # None: sys.stderr at the time of writing
         self._idle_clock = idle_clock or (lambda: 0.0)
         self._pending = bytearray()
         self._connected = False
+        self._sessions = 0
+        self._lines: deque[Line | BadLine] = deque()     # lines waiting for a $WEAVE check's answer
+        self._check: _WeaveCheck | None = None
+        self._switch_interval_s = sys.getswitchinterval()
+        self._status_cache: bytes | None = None    # this poll's status line (every `?` of it gets it)
+        self._estop_requested = False   # this run's E-stop went to the controller (repeats only answer)
+        self._holds = 0                 # feed holds of this run (a check spanning one is void)
+        self._hold_line = b""           # the `!` reply of this run's feed-hold policy
 
     # ---- binding -----------------------------------------------------------------------
     def attach(self, controller: Controller) -> None:
         """A run starts: commands now act on ``controller``."""
         self.controller = controller
         self.run_requested = False
+        self._estop_requested = False
+        self._holds = 0
+        self._hold_line = info_line("MSG", f"feed hold ({self.plan_policy(controller)})")
 
     def detach(self) -> None:
         """The run has ended: latch its fault (``$RUN`` refused until ``$CLEAR``)."""
         ctrl = self.controller
         if ctrl is None:
             return
+        if self._check is not None:
+            self._abandon_check("the run ended during the check")
         seq = ctrl.sequencer
         if seq.state is CellState.FAULT:
             self.latched_fault = seq.fault
@@ -114,7 +198,20 @@ class ConsoleService:
             self._event("done", f"run ended {seq.state.value}")
             self._send(info_line("MSG", f"run ended: {seq.state.value}"))
         self.last_controller, self.controller = ctrl, None
+        self._run_queued_lines()
         self._flush()
+
+    def run_failed(self, exc: BaseException) -> None:
+        """A run could not start, or failed around the controller's loop (serve's guard): its fault, latched."""
+        self.latched_fault = f"run_failed: {_describe(exc)}"
+        self._event("fault", self.latched_fault)
+        self._send(info_line("MSG", f"alarm: {self.latched_fault}; $CLEAR to run again"))
+        self._flush()
+
+    def close(self) -> None:
+        """The console goes away: a check under way is abandoned (its thread ends at its next tick)."""
+        if self._check is not None:
+            self._abandon_check("the console closed")
 
     def take_run_request(self) -> FlightPlan | None:
         """The plan ``$RUN`` asked for (once), or None."""
@@ -122,6 +219,11 @@ class ConsoleService:
             return None
         self.run_requested = False
         return self.plan
+
+    @property
+    def check_thread(self) -> threading.Thread | None:
+        """The worker thread of the ``$WEAVE`` check under way, if any."""
+        return self._check.thread if self._check is not None else None
 
     @property
     def running(self) -> bool:
@@ -133,24 +235,39 @@ class ConsoleService:
 
         ``controller`` is ignored (it lets ``poll`` be the controller's ``run`` progress hook).
         """
-        data = self.port.read(self.max_bytes_per_tick)
-        connected = self.port.connected
-        if connected != self._connected:
-            self._connected = connected
-            self._on_connection(connected)
+        port = self.port
+        data = port.read(self.max_bytes_per_tick)
+        if port.connected != self._connected or port.sessions != self._sessions:
+            self._on_connection(port.connected, port.sessions)
+        self._status_cache = None
         if data:
             self.bytes_in += len(data)
             for event in self.assembler.feed(data):
-                self._dispatch(event)
+                if isinstance(event, Realtime):
+                    self._realtime(event)
+                elif self._check is None and not self._lines:
+                    self._line(event)
+                elif len(self._lines) < MAX_QUEUED_LINES:
+                    self._lines.append(event)
+                else:                    # a flood behind a check: refused rather than stored
+                    self._send(error_line(ConsoleError(ErrorCode.BUSY, "too many lines wait for a $WEAVE check")))
+        check = self._check
+        if check is not None and check.thread is not None and not check.thread.is_alive():
+            self._conclude_thread()
+        self._run_queued_lines()
         self._flush()
 
-    def _on_connection(self, connected: bool) -> None:
-        if connected:
+    def _on_connection(self, connected: bool, sessions: int) -> None:
+        """A peer came or went (a new session while connected: the old one went, the new one came).
+        Each peer starts with an empty line and no replies meant for another."""
+        if self._connected and (not connected or sessions != self._sessions):
+            self._pending.clear()
+            self.assembler = LineAssembler()
+            what = "the weld continues" if self.running else "no weld running"
+            self._event("disconnected", f"{self.port.description}: {what}", echo=True)
+        if connected and (not self._connected or sessions != self._sessions):
             self._event("connected", self.port.description)
-            return
-        self._pending.clear()
-        what = "the weld continues" if self.running else "no weld running"
-        self._event("disconnected", f"{self.port.description}: {what}", echo=True)
+        self._connected, self._sessions = connected, sessions
 
     # ---- output ------------------------------------------------------------------------
     def _send(self, line: bytes) -> None:
@@ -163,7 +280,7 @@ class ConsoleService:
 
     def _flush(self) -> None:
         if self._pending:
-            written = self.port.write(bytes(self._pending))
+            written = self.port.write(bytes(self._pending[:MAX_WRITE_PER_POLL]))
             del self._pending[:written]
 
     def _event(self, kind: str, detail: str, echo: bool = False) -> None:
@@ -171,6 +288,7 @@ class ConsoleService:
         t_s = ctrl.now_s() if ctrl is not None else self._idle_clock()
         tick = ctrl.counters.ticks if ctrl is not None else None
         self.events.append({"t_s": round(t_s, 6), "tick": tick, "event": kind, "detail": detail})
+        self.events_total += 1
         if echo or kind in ("estop", "fault", "disconnected"):
             stream = self._log_stream or sys.stderr
             stream.write(f"console: {kind} at tick {tick}: {detail}\n")
@@ -179,43 +297,70 @@ class ConsoleService:
     def report(self) -> dict[str, object]:
         """The console's part of the run report."""
         return {"port": self.port.description, "bytes_in": self.bytes_in,
-                "dropped_output_bytes": self.dropped_output_bytes, "events": list(self.events)}
+                "dropped_output_bytes": self.dropped_output_bytes, "events_total": self.events_total,
+                "events": list(self.events)}
 
     # ---- dispatch ----------------------------------------------------------------------
-    def _dispatch(self, event: object) -> None:
-        if isinstance(event, Realtime):
-            self._realtime(event)
-        elif isinstance(event, BadLine):
+    def _line(self, event: Line | BadLine) -> None:
+        """Answer one line: its information lines, then ``ok`` or one error line (never a traceback)."""
+        if isinstance(event, BadLine):
             self._send(error_line(event.error))
-        elif isinstance(event, Line):
-            try:
-                command = parse_command(event.text)
-                getattr(self, f"_cmd_{command.name.lower()}")(command)
-            except ConsoleError as exc:
-                self._send(error_line(exc))
-            else:
+            return
+        command: Command | None = None
+        try:
+            command = parse_command(event.text)
+            answer = getattr(self, f"_cmd_{command.name.lower()}")(command)
+        except ConsoleError as exc:
+            self._send(error_line(exc))
+        except Interrupted:              # serve's stop signal: it ends the command and serve
+            raise
+        except Exception as exc:         # noqa: BLE001 - a bug must cost one line, not the console
+            self._internal_error(f"${command.name}" if command else "line", exc)
+        else:
+            if answer is not _REPLY_LATER:
                 self._send(ok_line())
+        self._status_cache = None
+
+    def _run_queued_lines(self) -> None:
+        """Lines that waited for a check, at most ``MAX_QUEUED_LINES_PER_POLL`` a call (a bounded tick)."""
+        for _ in range(MAX_QUEUED_LINES_PER_POLL):
+            if not self._lines or self._check is not None:
+                return
+            self._line(self._lines.popleft())
+
+    def _internal_error(self, what: str, exc: BaseException) -> None:
+        message = f"{what}: unexpected {_describe(exc)}"
+        self._event("internal_error", message, echo=True)
+        self._send(error_line(ConsoleError(ErrorCode.INTERNAL, message)))
 
     def _realtime(self, rt: Realtime) -> None:
         if rt is Realtime.STATUS:
-            self._send(self.status())
+            if self._status_cache is None:
+                self._status_cache = self.status()
+            self._send(self._status_cache)
             return
+        self._status_cache = None
         ctrl = self.controller
         if not self.running or ctrl is None:
-            self._send(info_line("MSG", f"{rt.name.lower()} ignored: no weld running"))
+            self._send(_IGNORED_LINES[rt])
             return
         if rt is Realtime.ESTOP:
-            ctrl.request_stop("estop")
-            self._event("estop", "Ctrl-X: emergency stop requested")
-            self._send(info_line("MSG", "emergency stop"))
+            if not self._estop_requested:
+                ctrl.request_stop("estop")
+                self._estop_requested = True
+                self._event("estop", "Ctrl-X: emergency stop requested")
+            self._send(_ESTOP_LINE)
         elif rt is Realtime.FEED_HOLD:
-            ctrl.set_feed_hold(True)
-            self._event("feed_hold", self.plan_policy(ctrl))
-            self._send(info_line("MSG", f"feed hold ({self.plan_policy(ctrl)})"))
+            if not ctrl.inputs.feed_hold:
+                ctrl.set_feed_hold(True)
+                self._holds += 1
+                self._event("feed_hold", self.plan_policy(ctrl))
+            self._send(self._hold_line)
         else:
-            ctrl.set_feed_hold(False)
-            self._event("resume", "")
-            self._send(info_line("MSG", "resume"))
+            if ctrl.inputs.feed_hold:
+                ctrl.set_feed_hold(False)
+                self._event("resume", "")
+            self._send(_RESUME_LINE)
 
     @staticmethod
     def plan_policy(ctrl: Controller) -> str:
@@ -249,10 +394,7 @@ class ConsoleService:
 
     # ---- commands ($NAME → _cmd_name) --------------------------------------------------
     def _cmd_help(self, command: Command) -> None:
-        for text in COMMANDS.values():
-            self._send(info_line("HELP", text))
-        for text in REALTIME_HELP:
-            self._send(info_line("HELP", text))
+        self._send(_HELP_LINES)
 
     def _cmd_load(self, command: Command) -> None:
         if self.program_dir is None:
@@ -260,14 +402,25 @@ class ConsoleService:
         if self.running:
             raise ConsoleError(ErrorCode.BUSY, "$LOAD: a program is running")
         path = resolve_program_path(self.program_dir, command.argument)
+        # Whatever a file makes the loader or pre-flight raise is that file's error line.
         try:
             program = load_program(path)
         except UserError as exc:
             raise ConsoleError(ErrorCode.PROGRAM_INVALID, _relative(str(exc), self.program_dir)) from None
+        except Interrupted:
+            raise
+        except Exception as exc:        # noqa: BLE001 - a loader gap must not end the console
+            raise ConsoleError(ErrorCode.PROGRAM_INVALID,
+                               f"{command.argument}: cannot be read ({_describe(exc)})") from None
         try:
             plan = preflight(program)
-        except PreflightError as exc:
+        except UserError as exc:
             raise ConsoleError(ErrorCode.PREFLIGHT_FAILED, str(exc)) from None
+        except Interrupted:
+            raise
+        except Exception as exc:        # noqa: BLE001
+            raise ConsoleError(ErrorCode.PREFLIGHT_FAILED,
+                               f"{command.argument}: pre-flight failed ({_describe(exc)})") from None
         self.plan, self.plan_name = plan, command.argument
         self._event("load", f"{command.argument}: {len(plan.passes)} passes")
         self._send(info_line("MSG", f"loaded {program.name}: {len(plan.passes)} passes, "
@@ -297,25 +450,120 @@ class ConsoleService:
         ctrl.request_controlled_stop()
         self._event("stop", "controlled stop requested")
 
-    def _cmd_weave(self, command: Command) -> None:
-        changes = parse_weave_arguments(command.argument)
-        seq = self._controller_running("WEAVE").sequencer
+    def _cmd_weave(self, command: Command) -> object:
+        """Prove the change for the rest of the pass on a copy, then request it for a cycle boundary.
+
+        Nothing changes unless the whole rest of the pass, the change's blend included, stays
+        within the joint limits (:func:`check_rest_of_pass`). On emulated time with in-process
+        nodes the check runs here and applies from the next boundary; otherwise a worker thread
+        runs it while the loop goes on, for a boundary far enough ahead that the answer comes
+        before it (a check that misses its boundary is redone with more lead), and the answer
+        comes then.
+        """
+        changes: dict[str, float | None] = dict(parse_weave_arguments(command.argument))
+        ctrl = self._controller_running("WEAVE")
+        seq = ctrl.sequencer
         current = seq.weave_params
         if current is None:
             raise ConsoleError(ErrorCode.NOT_RUNNING, f"$WEAVE: no pass is being welded (state {seq.state.value})")
         if not current.enabled:
             raise ConsoleError(ErrorCode.NOT_WEAVING, "$WEAVE: this pass does not weave (pattern none)")
+        if ctrl.inputs.feed_hold or seq.stopping:
+            # The check runs the pass as it will run; a hold's length is not known in advance.
+            raise ConsoleError(ErrorCode.NOT_RUNNING, "$WEAVE: not during a feed hold or a stop")
+        text = " ".join(f"{key}={value:g}" for key, value in changes.items())
         if "frequency_hz" in changes:          # time and distance mode exclude each other
             changes.setdefault("pitch_mm", None)
         elif "pitch_mm" in changes:
             changes.setdefault("frequency_hz", None)
+        threaded = self.weave_check_thread
+        if threaded is None:
+            threaded = not (ctrl.lockstep and ctrl.nodes is not None)
+        check = self._prepare_check(ctrl, text, changes, previous=None, threaded=threaded)
+        if not threaded:
+            check.run()
+            self._apply_check(check, reply=False)
+            return None
+        self._start_thread(check)
+        return _REPLY_LATER
+
+    def _prepare_check(self, ctrl: Controller, text: str, changes: dict[str, float | None],
+                       previous: _WeaveCheck | None, threaded: bool) -> _WeaveCheck:
+        """A copy of the pass with the change requested on it for a cycle boundary: the next one
+        inline; threaded, the one after (a whole cycle for the check), or for a redo twice as many
+        cycles ahead as the ``previous`` attempt took."""
+        seq = ctrl.sequencer
+        snapshot = seq.pass_snapshot()
+        assert snapshot is not None
+        weave = snapshot.torch.weave
+        cycles = weave.cycles
+        lead = 0 if not threaded else 1 if previous is None else 2 * (cycles - previous.snapshot_cycles) + 1
+        params = replace(weave.requested_params, **changes)
         try:
-            params = seq.request_weave(**changes)
+            weave.request_params(params, cycles + 1 + lead)
         except UserError as exc:
             raise ConsoleError(ErrorCode.OUT_OF_RANGE, str(exc)) from None
-        text = " ".join(f"{k}={getattr(params, k)}" for k in changes)
-        self._event("weave", text)
-        self._send(info_line("MSG", f"weave change at the next cycle: {text}"))
+        return _WeaveCheck(text, changes, seq.pass_index, self._holds, 1 if previous is None else previous.attempt + 1,
+                           snapshot, params, cycles + 1 + lead, cycles, list(seq.out.q_rad), seq.out.arc_mode,
+                           ctrl.inputs.arc.arc_established, seq.robot, seq.tick_s)
+
+    def _start_thread(self, check: _WeaveCheck) -> None:
+        check.thread = threading.Thread(target=check.run, name="weave-check", daemon=True)
+        self._check = check
+        sys.setswitchinterval(CHECK_SWITCH_INTERVAL_S)
+        check.thread.start()
+
+    def _end_thread(self) -> _WeaveCheck:
+        check, self._check = self._check, None
+        assert check is not None
+        sys.setswitchinterval(self._switch_interval_s)
+        return check
+
+    def _abandon_check(self, why: str) -> None:
+        check = self._end_thread()
+        check.cancel.set()               # the thread stops at its next dry-run tick
+        self._send(error_line(ConsoleError(ErrorCode.NOT_RUNNING, f"$WEAVE {check.text}: {why}; nothing changed")))
+
+    def _conclude_thread(self) -> None:
+        """The worker's check is done: its answer (the lines that waited for it follow)."""
+        check = self._end_thread()
+        try:
+            self._apply_check(check, reply=True)
+        except ConsoleError as exc:
+            self._send(error_line(exc))
+
+    def _apply_check(self, check: _WeaveCheck, reply: bool) -> None:
+        """Request the proven change (MSG, and ``ok`` with ``reply``), redo a late check, or raise
+        ConsoleError (nothing changes)."""
+        what = f"$WEAVE {check.text}"
+        error = check.error
+        if isinstance(error, ChangeTooLate):
+            raise ConsoleError(ErrorCode.NOT_RUNNING, f"{what}: {_without_label(error, check)}; nothing changed")
+        if isinstance(error, UserError):
+            raise ConsoleError(ErrorCode.OUT_OF_RANGE, f"{what}: {_without_label(error, check)}")
+        if error is not None:
+            message = f"{what}: unexpected {_describe(error)} in the check; nothing changed"
+            self._event("internal_error", message, echo=True)
+            raise ConsoleError(ErrorCode.INTERNAL, message)
+        ctrl = self.controller
+        if ctrl is None or not self.running or ctrl.sequencer.pass_index != check.pass_index \
+                or ctrl.sequencer.weave_params is None:
+            raise ConsoleError(ErrorCode.NOT_RUNNING, f"{what}: the pass ended during the check; nothing changed")
+        seq = ctrl.sequencer
+        if ctrl.inputs.feed_hold or seq.stopping or self._holds != check.holds:
+            raise ConsoleError(ErrorCode.NOT_RUNNING, f"{what}: a feed hold or a stop came during the check; "
+                                                      f"nothing changed")
+        if not seq.request_weave(check.params, check.at_cycle):
+            if check.attempt >= MAX_CHECK_ATTEMPTS:
+                raise ConsoleError(ErrorCode.BUSY, f"{what}: the check could not finish before the weave cycle "
+                                                   f"it was made for ({check.attempt} tries); nothing changed")
+            self._start_thread(self._prepare_check(ctrl, check.text, check.changes, previous=check, threaded=True))
+            return
+        self._event("weave", f"{check.text} from weave cycle {check.at_cycle}")
+        self._send(info_line("MSG", f"weave change checked for the rest of the pass: {check.text}, "
+                                    f"blended in over {CHANGE_RAMP_S:g} s from weave cycle {check.at_cycle}"))
+        if reply:
+            self._send(ok_line())
 
     def _cmd_status(self, command: Command) -> None:
         ctrl = self.controller or self.last_controller
@@ -376,6 +624,19 @@ class ConsoleService:
         if self.latched_fault:
             self._event("clear", self.latched_fault)
         self.latched_fault = None
+
+
+def _describe(exc: BaseException) -> str:
+    """``Type: first line of the message`` (one reply line)."""
+    text = str(exc).splitlines()[0] if str(exc) else ""
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
+def _without_label(error: BaseException, check: _WeaveCheck) -> str:
+    """A pre-flight message without its pass label (the operator is welding that pass)."""
+    label = f"{check.snapshot.job.label}: "
+    text = str(error)
+    return text[len(label):] if text.startswith(label) else text
 
 
 def _relative(message: str, program_dir: Path) -> str:

@@ -12,8 +12,16 @@ The caller advances the carrier by ``travel_scale * ds_mm``.
 
 Parameter changes requested with ``request_params`` are validated at once
 (UserError) and take effect at the next cycle boundary (phase wrap through
-0); the new shape is built at request time, so the swap in the tick is O(1).
-The returned ``WeaveOutput`` is one object updated in place every tick.
+0), or at the boundary that completes a given cycle, and not while an
+earlier change still blends in; the new shape is built
+at request time, so the swap in the tick is O(1). From the boundary on the
+offset blends from the old weave into the new one over ``CHANGE_RAMP_S``
+(smoothstep weight, both evaluated at the same phase, the phase rate blended
+alike), so no change (bias, amplitude, radius, angles, frequency) is a step
+of the torch: a step of 1 mm in one tick is 1 m/s, beyond any joint.
+Changes to or from pattern ``none`` switch without a blend (the torch path's
+envelope covers those). The returned ``WeaveOutput`` is one object updated
+in place every tick.
 """
 from __future__ import annotations
 
@@ -30,6 +38,7 @@ from .sinlut import SineLUT, Trig
 from .waveforms import Basis, Shape, build_shape
 
 TWO_PI = 2.0 * math.pi
+CHANGE_RAMP_S = 0.2      # a live change blends in over this time (as the torch path's weave envelope)
 
 
 @dataclass
@@ -73,6 +82,12 @@ class WeaveGenerator:
         self._prefix = prefix
         self._cfg = self._configure(params)
         self._pending: _Config | None = None
+        self._pending_cycle = 0          # the pending change waits for the wrap that completes this cycle
+        self._ramp_from: _Config | None = None     # the weave being blended out (None: no blend)
+        self._ramp_ticks = max(1, round(CHANGE_RAMP_S / tick_s))
+        self._ramp_k = 0                 # ticks of the blend done
+        self._ramp_w = 0.0               # the blend's weight of the new weave at the last tick
+        self._ramp_offset = np.zeros(3)  # scratch: the old weave's offset
         self._machine = PhaseDwellMachine(self._cfg.shape.dwell_points if self._cfg.shape else ())
         self.out = WeaveOutput()
 
@@ -101,17 +116,40 @@ class WeaveGenerator:
             legs = (params.l_wall_vector, params.l_floor_vector)
         return _Config(params, shape, per_tick, per_mm, frame, params.dwell_mode == "robot_stop", legs)
 
-    def request_params(self, params: WeaveParams) -> None:
-        """Validate now (UserError) and apply at the next cycle boundary."""
-        self._pending = self._configure(params)
+    @property
+    def requested_params(self) -> WeaveParams:
+        """The parameters last requested (the pending change's, else the current ones)."""
+        return (self._pending or self._cfg).params
+
+    @property
+    def change_pending(self) -> bool:
+        """A requested change has not applied yet."""
+        return self._pending is not None
+
+    @property
+    def cycles(self) -> int:
+        """Completed weave cycles (phase wraps) since the start of the pass."""
+        return self._machine.cycles
+
+    def request_params(self, params: WeaveParams, at_cycle: int | None = None) -> bool:
+        """Validate now (UserError); apply at the next cycle boundary, or with ``at_cycle`` at the
+        boundary that completes cycle ``at_cycle`` (not before), blending in over ``CHANGE_RAMP_S``.
+        A later request replaces a pending one. False (nothing requested) when cycle ``at_cycle``
+        has completed already."""
+        config = self._configure(params)
+        if at_cycle is not None and at_cycle <= self._machine.cycles:
+            return False
+        self._pending, self._pending_cycle = config, 0 if at_cycle is None else at_cycle
+        return True
 
     def reset_phase(self) -> None:
         """Restart at phase 0 (a stitch that does not continue the last one's phase).
 
-        Outside a cycle anyway, so a pending parameter change applies now.
+        Outside a cycle anyway, so a pending parameter change applies now, and a blend ends.
         """
         if self._pending is not None:
             self._switch()
+        self._ramp_from = None
         self._machine.reset()
 
     def apply_pending(self) -> None:
@@ -128,10 +166,18 @@ class WeaveGenerator:
             out.offset_mm[:] = 0.0
             out.travel_scale, out.state = 1.0, WeaveState.MOVE
             return out
-        wrapped = machine.step(cfg.phase_per_tick_rad + cfg.phase_per_mm_rad * ds_mm)
-        if wrapped and self._pending is not None:
+        advance = cfg.phase_per_tick_rad + cfg.phase_per_mm_rad * ds_mm
+        old = self._ramp_from
+        if old is not None:
+            old_advance = old.phase_per_tick_rad + old.phase_per_mm_rad * ds_mm
+            advance = old_advance + self._ramp_w * (advance - old_advance)
+        wrapped = machine.step(advance)
+        if (wrapped and self._pending is not None and machine.cycles >= self._pending_cycle
+                and self._ramp_from is None):      # a change waits for the blend before it
             cfg = self._switch()
         self._offset(cfg, tangent, tool_z, out.offset_mm)
+        if self._ramp_from is not None:
+            self._blend(tangent, tool_z, out.offset_mm)
         state = machine.state
         out.state = cfg.shape.state_at(machine.phase_rad) if state is WeaveState.MOVE else state
         out.travel_scale = machine.moving_fraction if cfg.robot_stop else 1.0
@@ -162,13 +208,29 @@ class WeaveGenerator:
         for i in range(3):
             o[i] = c0 * e0[i] + c1 * e1[i] + c2 * e2[i] + bias * w[i]
 
+    def _blend(self, tangent: ArrayLike, tool_z: ArrayLike, o: NDArray[np.float64]) -> None:
+        """Mix the old weave's offset into ``o`` (the new one's) with the smoothstep weight of this tick."""
+        old = self._ramp_from
+        assert old is not None
+        self._offset(old, tangent, tool_z, self._ramp_offset)
+        u = self._ramp_k / self._ramp_ticks
+        w = self._ramp_w = u * u * (3.0 - 2.0 * u)
+        p = self._ramp_offset
+        for i in range(3):
+            o[i] = p[i] + w * (o[i] - p[i])
+        self._ramp_k += 1
+        if self._ramp_k > self._ramp_ticks:
+            self._ramp_from = None
+
     def _switch(self) -> _Config:
-        new = self._pending
+        new, old = self._pending, self._cfg
         assert new is not None
         self._pending = None
-        new.frame.inherit(self._cfg.frame)       # keep W continuous across the change
+        new.frame.inherit(old.frame)       # keep W continuous across the change
         self._cfg = new
         self._machine.set_points(new.shape.dwell_points if new.shape else ())
+        blend = new.shape is not None and old.shape is not None
+        self._ramp_from, self._ramp_k, self._ramp_w = (old if blend else None), 0, 0.0
         return new
 
 
