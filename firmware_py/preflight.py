@@ -124,8 +124,8 @@ def dry_run(program: Program, job: PassJob) -> tuple[Array, Array]:
     return np.concatenate(chunks), np.frombuffer(s_mm, dtype=np.float64)
 
 
-def _check_rates(job: PassJob, q: Array, s_mm: Array, robot: DHRobot, tick_s: float) -> tuple[float, float]:
-    """Peak velocity and acceleration ratios; raises at the first ratio above 1."""
+def check_rates(job: PassJob, q: Array, s_mm: Array, robot: DHRobot, tick_s: float) -> tuple[float, float]:
+    """Peak velocity and acceleration ratios of ``q``; raises naming the worst sample when a ratio is above 1."""
     velocity = np.diff(q, axis=0) / tick_s
     accel = np.diff(velocity, axis=0) / tick_s
     peaks = []
@@ -160,7 +160,7 @@ def preflight(program: Program) -> FlightPlan:
             k = exc.pose_index if exc.pose_index is not None else 0
             raise PreflightError(f"{job.label}: unreachable at {s_mm[k]:.1f} mm along {job.seam_name} "
                                  f"({exc})") from None
-        v, a = _check_rates(job, q, s_mm, robot, tick_s)
+        v, a = check_rates(job, q, s_mm, robot, tick_s)
         peak_v, peak_a = max(peak_v, v), max(peak_a, a)
         plans.append(PassPlan(job, q, s_mm))
         q_ref = q[-1]

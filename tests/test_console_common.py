@@ -11,13 +11,14 @@ import serial
 from canbus.bus import open_bus
 from canbus.codec import CellCodec
 from canbus.io import FrameRecorder, read_log
-from canbus.nodes.runner import LockstepRunner, build_nodes
+from canbus.nodes.runner import LockstepRunner
 from firmware_py.clock import LockstepClock
 from firmware_py.console.port import PtyPort
 from firmware_py.console.service import ConsoleService
 from firmware_py.controller import Controller
 from firmware_py.preflight import preflight
 from firmware_py.program import load_program
+from weldemu.cell import nodes_for
 
 # A 12 mm seam along +y, torch straight down, sine weave 2 mm at 2 Hz, at 7 mm/s.
 PROGRAM = """
@@ -133,7 +134,7 @@ def make_cell(directory: Path, extra: str = "", service_kwargs: dict | None = No
     codec = CellCodec()
     channel = f"console-test-{next(_channels)}"
     bus, node_bus = open_bus("virtual", channel), open_bus("virtual", channel)
-    runner = LockstepRunner(node_bus, build_nodes(codec, initial_positions_rad=plan.q_home_rad))
+    runner = LockstepRunner(node_bus, nodes_for(plan, codec))
     clock = LockstepClock(plan.program.motion.tick_s)
     ctrl = Controller(plan, bus, clock, codec=codec, nodes=runner)
     log_path = directory / "frames.log"

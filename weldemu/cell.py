@@ -18,13 +18,26 @@ from canbus.bus import DEFAULT_CHANNELS, bus_from_args, open_bus
 from canbus.codec import CellCodec
 from canbus.io import FrameRecorder
 from canbus.nodes.drive import DriveConfig
-from canbus.nodes.faults import parse_faults
+from canbus.nodes.base import CanNode
+from canbus.nodes.faults import FaultSpec, parse_faults
 from canbus.nodes.runner import LockstepRunner, build_nodes
 from canbus.nodes.wps import WpsConfig
 from firmware_py.clock import TickClock
 from firmware_py.controller import HEARTBEAT_TIMEOUT_S, Controller
 from firmware_py.preflight import FlightPlan
 from weldemu.errors import UserError
+
+
+def nodes_for(plan: FlightPlan, codec: CellCodec, faults: Sequence[FaultSpec] = ()) -> list[CanNode]:
+    """The emulated nodes as the program sets them up: the power source's preflow, burnback and
+    postflow, the drives' control cycle = the SYNC period (CiA 301 0x1006, which a master sets),
+    every drive at the plan's home."""
+    program = plan.program
+    wps = dataclasses.replace(WpsConfig(), preflow_s=program.arc.preflow_s,
+                              burnback_s=program.arc.burnback_s, postflow_s=program.arc.postflow_s)
+    drive = DriveConfig(cycle_s=program.motion.tick_s)
+    return build_nodes(codec, faults=faults, drive_config=drive, wps_config=wps,
+                       initial_positions_rad=plan.q_home_rad)
 
 
 class Cell:
@@ -66,15 +79,9 @@ class Cell:
 
     def controller(self, plan: FlightPlan, clock: TickClock, *, lockstep: bool) -> Controller:
         """A controller for ``plan`` on this cell; in-process nodes are built fresh at the plan's home."""
-        program = plan.program
         runner = None
         if self.node_bus is not None:
-            wps = dataclasses.replace(WpsConfig(), preflow_s=program.arc.preflow_s,
-                                      burnback_s=program.arc.burnback_s, postflow_s=program.arc.postflow_s)
-            # The drives' control cycle is the SYNC period (CiA 301 object 0x1006, which a master sets).
-            drive = DriveConfig(cycle_s=program.motion.tick_s)
-            runner = LockstepRunner(self.node_bus, build_nodes(self.codec, faults=self._faults, drive_config=drive,
-                                                               wps_config=wps, initial_positions_rad=plan.q_home_rad))
+            runner = LockstepRunner(self.node_bus, nodes_for(plan, self.codec, self._faults))
         if self._log_path and self.recorder is None and self._log_error is None:
             # Opened once the nodes are built: a refused injection leaves no log file behind.
             self.recorder = FrameRecorder(self._log_path, clock=self._log_time, deferred=True)

@@ -24,7 +24,7 @@ import numpy as np
 from firmware_py.job import PassRuntime
 from firmware_py.kinematics import DHRobot, UnreachablePoseError
 from firmware_py.pattern.stitch import ArcMode, StitchState
-from firmware_py.preflight import MAX_PASS_TICKS, NominalPowerSource, PreflightError, _check_rates
+from firmware_py.preflight import MAX_PASS_TICKS, NominalPowerSource, PreflightError, check_rates
 
 ARC_ON_PRIMING_LIMIT = 10_000     # ticks; the nominal source reports the arc after ARC_DETECT_S
 
@@ -79,4 +79,4 @@ def check_rest_of_pass(runtime: PassRuntime, q_rad: Sequence[float], mode: ArcMo
         k = exc.pose_index if exc.pose_index is not None else 0
         raise PreflightError(f"{job.label}: unreachable at {s_mm[k]:.1f} mm along {job.seam_name} ({exc})") from None
     samples = np.frombuffer(s_mm, dtype=np.float64)
-    _check_rates(job, np.vstack([start, q]), np.concatenate([samples[:1], samples]), robot, tick_s)
+    check_rates(job, np.vstack([start, q]), np.concatenate([samples[:1], samples]), robot, tick_s)

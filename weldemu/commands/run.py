@@ -9,14 +9,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import sys
 from pathlib import Path
 
 from canbus.bus import add_bus_arguments
 from firmware_py.clock import LockstepClock, RealtimeClock
-from firmware_py.controller import DEAD_NODE_TIMEOUT_S, HEARTBEAT_TIMEOUT_S, Controller
+from firmware_py.controller import Controller
 from firmware_py.preflight import preflight
 from firmware_py.program import load_program
 from firmware_py.timing import timing_summary
@@ -24,6 +23,7 @@ from weldemu.cell import Cell
 from weldemu.errors import UserError
 from weldemu.outputs import check_log_suffix, check_outputs
 from weldemu.signals import stop_signals
+from weldemu.timeout_flags import add_timeout_arguments, timeouts_s
 
 HELP = "run a weld program: pre-flight, then the 1 kHz loop on the bus (virtual bus and in-process nodes by default)"
 EXIT_ABORTED = 3
@@ -42,12 +42,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--cpu", type=int, default=None, help="pin to this CPU (realtime)")
     parser.add_argument("--mlockall", action="store_true", help="lock memory (realtime)")
     parser.add_argument("--spin-us", type=float, default=200.0, help="busy-wait before each deadline (realtime)")
-    parser.add_argument("--feedback-timeout-ms", type=float, default=DEAD_NODE_TIMEOUT_S * 1e3,
-                        help="lockstep with external nodes: a drive that has not answered a SYNC after this "
-                             "much wall time is dead (default %(default)g; the loop waits for every answer)")
-    parser.add_argument("--heartbeat-timeout-ms", type=float, default=HEARTBEAT_TIMEOUT_S * 1e3,
-                        help="a node whose heartbeat is older than this stops the cell "
-                             "(default %(default)g; raise it for slow emulated hosts)")
+    add_timeout_arguments(parser)
     parser.add_argument("--log", default=None, metavar="FILE",
                         help="record every frame (both directions) with python-can's Logger: .log (candump -L), .asc, .blf")
     parser.add_argument("--report", default=None, metavar="FILE", help="write the run report (JSON)")
@@ -112,10 +107,7 @@ def _chain(first, second):
 
 def _check_flags(args: argparse.Namespace) -> None:
     """Every flag's value, before the program is even read."""
-    for flag in ("feedback_timeout_ms", "heartbeat_timeout_ms"):
-        value = getattr(args, flag)
-        if not (value > 0 and math.isfinite(value)):
-            raise UserError(f"--{flag.replace('_', '-')}: must be a finite number > 0 ms, got {value:g}")
+    timeouts_s(args)
     if not (0.0 <= args.spin_us < 1e6):         # also refuses nan
         raise UserError(f"--spin-us: must be in [0, 1e6) us, got {args.spin_us:g}")
     if args.priority is not None:
@@ -148,9 +140,9 @@ def main(args: argparse.Namespace) -> int:
     program = load_program(args.program)
     plan = preflight(program)
     tick_s = program.motion.tick_s
+    feedback_timeout_s, heartbeat_timeout_s = timeouts_s(args)
     cell = Cell(args, no_nodes=args.no_nodes, inject=args.inject, log_path=args.log,
-                feedback_timeout_s=args.feedback_timeout_ms * 1e-3,
-                heartbeat_timeout_s=args.heartbeat_timeout_ms * 1e-3)
+                feedback_timeout_s=feedback_timeout_s, heartbeat_timeout_s=heartbeat_timeout_s)
     console = None
     try:
         if args.realtime:
