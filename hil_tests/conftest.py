@@ -16,6 +16,11 @@ import pytest
 
 CHANNEL = "vcan0"
 CANFD_MTU = 72
+# pytest-timeout per HIL test, in place of the unit tests' 300 s (pyproject.toml). The longest test,
+# the 380 mm line, took 375 s in the QEMU guest on a host loaded ~4x; above procs.RUN_TIMEOUT_S plus
+# start-up, so a slow run still fails with procs' own message, while a hang fails with the test's
+# name and the suite goes on instead of waiting for the guest timeout (test_all.sh: 3000 s).
+HIL_TEST_TIMEOUT_S = 900
 HOW_TO = ("run through the QEMU runner: python tools/vcan_vm.py -- python -m pytest hil_tests "
           "(or as root: ip link add dev vcan0 type vcan; ip link set vcan0 mtu 72 up)")
 
@@ -41,6 +46,14 @@ def vcan_problem(channel: str = CHANNEL) -> str | None:
         return f"cannot open a SocketCAN FD socket: {exc}"
     bus.shutdown()
     return None
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Every test under hil_tests/ without a timeout marker of its own gets HIL_TEST_TIMEOUT_S."""
+    here = Path(__file__).parent
+    for item in items:
+        if item.path.is_relative_to(here) and item.get_closest_marker("timeout") is None:
+            item.add_marker(pytest.mark.timeout(HIL_TEST_TIMEOUT_S))
 
 
 @pytest.fixture(autouse=True)

@@ -104,10 +104,23 @@ def test_stop_signal_mid_weld_puts_the_arc_out_and_writes_the_report(tmp_path, l
     assert_arc_out(_log_frames(log))
 
 
-def test_stop_signal_during_start_up_ends_with_one_line(tmp_path, long_program):
+def _catches(pid: int, signum: int) -> bool:
+    """Whether process ``pid`` has a handler for ``signum`` installed (``SigCgt`` of /proc/PID/status)."""
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("SigCgt:"):
+            return bool(int(line.split()[1], 16) >> (signum - 1) & 1)
+    return False
+
+
+def test_stop_signal_during_start_up_ends_with_one_line(tmp_path):
+    """SIGINT once weldemu owns the stop signals (it catches SIGTERM, which Python alone does not) and
+    while it imports and pre-flights the 380 mm program (over a second): nothing has been sent."""
     log = tmp_path / "run.log"
-    proc = _weldemu("run", str(long_program), "--quiet", "--log", str(log))
-    time.sleep(0.3)                        # imports or pre-flight: nothing sent yet
+    proc = _weldemu("run", str(ROOT / "examples" / "line_380mm.toml"), "--quiet", "--log", str(log))
+    deadline = time.monotonic() + 60
+    while not _catches(proc.pid, signal.SIGTERM):
+        assert proc.poll() is None and time.monotonic() < deadline
+        time.sleep(0.005)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     if proc.returncode == EXIT_ABORTED:    # a very fast host reached the loop: then it is the drain's case

@@ -66,9 +66,10 @@ def test_integer_ratio_does_not_add_a_bead_from_float_noise():
 
 def test_plan_v_groove_left_to_right():
     passes = plan_v_groove(REF)
-    assert [(p.layer, p.index, p.y_mm, p.z_mm) for p in passes] == pytest.approx([
-        (1, 1, 0.0, 3.0), (2, 1, -2.0, 6.0), (2, 2, 2.0, 6.0), (3, 1, -4.0, 9.0), (3, 2, 0.0, 9.0),
-        (3, 3, 4.0, 9.0), (4, 1, -4.0, 12.0), (4, 2, 0.0, 12.0), (4, 3, 4.0, 12.0)])
+    expected = [(1, 1, 0.0, 3.0), (2, 1, -2.0, 6.0), (2, 2, 2.0, 6.0), (3, 1, -4.0, 9.0), (3, 2, 0.0, 9.0),
+                (3, 3, 4.0, 9.0), (4, 1, -4.0, 12.0), (4, 2, 0.0, 12.0), (4, 3, 4.0, 12.0)]
+    assert [(p.layer, p.index) for p in passes] == [e[:2] for e in expected]
+    assert [v for p in passes for v in (p.y_mm, p.z_mm)] == pytest.approx([v for e in expected for v in e[2:]])
 
 
 def test_orders():
@@ -184,8 +185,9 @@ def test_cli_json(capsys):
     out = json.loads(capsys.readouterr().out)
     assert list(out) == ["passes"]
     assert [list(p) for p in out["passes"]] == [["layer", "index", "y_mm", "z_mm"]] * 9
-    assert [(p["layer"], p["index"], p["y_mm"], p["z_mm"]) for p in out["passes"]][3:6] == pytest.approx(
-        [(3, 1, -4.0, 9.0), (3, 2, 0.0, 9.0), (3, 3, 4.0, 9.0)])
+    layer3 = out["passes"][3:6]
+    assert [(p["layer"], p["index"]) for p in layer3] == [(3, 1), (3, 2), (3, 3)]
+    assert [v for p in layer3 for v in (p["y_mm"], p["z_mm"])] == pytest.approx([-4.0, 9.0, 0.0, 9.0, 4.0, 9.0])
 
 
 def test_cli_fillet_and_text(capsys):
