@@ -216,6 +216,11 @@ class Controller:
         try:
             failed = False
             try:
+                if self.lockstep and self.nodes is None:
+                    # External nodes restart with the run (CiA 301 reset communication: boot-up, node
+                    # clocks from zero), so their frames fall on the same ticks on any host.
+                    self._transmit(self.codec.encode("NMT", {"NMT_Command": "RESET_COMMUNICATION",
+                                                             "NMT_NodeId": 0}))
                 self._loop(progress)
             except (Exception, KeyboardInterrupt) as exc:     # a bug or a dead part: the fault, named
                 self.sequencer.abort(_failure_fault(exc))
@@ -297,6 +302,19 @@ class Controller:
                 raise TickFailure(f"node_error: {_describe(exc)}") from exc
         elif self.lockstep and self._expect_feedback:
             self._await_feedback()
+        elif self.lockstep and self.counters.ticks == 1:
+            self._await_boot()
+
+    def _await_boot(self) -> None:
+        """Lockstep with external nodes, after tick 0 (which reset their communication): wait (wall
+        clock, at most ``feedback_timeout_s``) for every node's boot-up, so the ticks they are seen in
+        do not depend on how fast the host is; a node still missing is the IDLE state's business."""
+        deadline = time.monotonic() + self.feedback_timeout_s
+        while self.inputs.nodes_missing:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0 or self._stop_request is not None:
+                return
+            self._take(self.bus.recv(timeout=min(remaining, AWAIT_POLL_S)))
 
     def _guarded_tick(self) -> None:
         """A drain tick: the stages of :meth:`tick`, each of whose failures is counted and passed over;

@@ -6,15 +6,17 @@ under the temporary directory (``PYTHONPYCACHEPREFIX``; a tmpfs in the QEMU
 guest), never written into the checkout: under emulation compiling the
 project's modules costs tens of seconds per process.
 
-Timeouts of ``weldemu nodes`` are wall-clock while the lockstep controller
-runs slower than real time in an emulated guest; ``LOCKSTEP_NODE_FLAGS`` are
-the generous figures explained in docs/hil.md ("Node timeouts under the
-lockstep clock").
+The nodes run on the SYNC clock (``weldemu nodes --clock sync``): their
+timers count the lockstep controller's ticks, however slow the guest, so
+they keep their defaults. The only wall-clock limits left are the dead-peer
+ones, generous (docs/hil.md, "Determinism"). ``CpuHog`` loads the CPUs for
+the runs that must not depend on it.
 """
 from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -29,23 +31,57 @@ import can
 from canbus import ids
 
 HOME_DEG = (0.0, 90.0, -120.0, 0.0, -120.0, 0.0)   # home of every HIL program; the drives power up there
+# The arc job of every programs.write_program program, which the power source is given too (see node_flags).
+PREFLOW_S, BURNBACK_S, POSTFLOW_S = 0.1, 0.05, 0.1
 START_TIMEOUT_S = 180.0          # process start-up under emulation (imports) is slow
 RUN_TIMEOUT_S = 600.0
-POLL_MS = 10.0
-STATUS_PERIOD_MS = 50.0
-FEEDBACK_TIMEOUT_MS = 250.0
-# The nodes' process stalls for a second or more under TCG emulation: a heartbeat older than this
-# (wall clock) stops the controller. Well above the stalls, well below a killed node's silence.
-CONTROLLER_HEARTBEAT_TIMEOUT_MS = 3000.0
-WATCHDOG_MS = 5000.0
+# candump is the one reader nobody waits for: descheduled on a busy guest, its socket's default 208 KiB
+# (~200 CAN FD frames, ~15 ticks) would overflow. 16 MiB holds ~16,000 frames (root in the guest:
+# SO_RCVBUFFORCE); a drop that still happens is named (``Candump.stop``).
+CANDUMP_RCVBUF_BYTES = 1 << 24
+POLL_MS = 10.0                   # the nodes' longest wait for a frame: how late they notice a dead controller
+# The dead-peer limits (wall clock). Under TCG a process stalls for up to a second, longer beside a CPU
+# hog. The nodes' limit is above the controller's: a dead drive is named by the controller (which then
+# goes on sending SYNC) before the drives still alive could take the controller for dead.
+FEEDBACK_TIMEOUT_MS = 5000.0
+DEAD_MASTER_MS = 10000.0
+
+
+def _wps_job_flags(preflow_s: float, burnback_s: float, postflow_s: float) -> tuple[str, ...]:
+    return ("--preflow-ms", repr(preflow_s * 1e3), "--burnback-ms", repr(burnback_s * 1e3),
+            "--postflow-ms", repr(postflow_s * 1e3))
+
+
 LOCKSTEP_NODE_FLAGS = (
-    "--setpoint-timeout-ms", "5000", "--sync-timeout-ms", "5000", "--heartbeat-timeout-ms", "60000",
-    "--watchdog-ms", f"{WATCHDOG_MS:g}", "--ignition-timeout-ms", "60000",
-    "--status-period-ms", f"{STATUS_PERIOD_MS:g}", "--poll-ms", f"{POLL_MS:g}",
-    "--initial-deg", ",".join(f"{q:g}" for q in HOME_DEG))
+    "--clock", "sync", "--dead-master-ms", f"{DEAD_MASTER_MS:g}", "--poll-ms", f"{POLL_MS:g}",
+    "--initial-deg", ",".join(f"{q:g}" for q in HOME_DEG), *_wps_job_flags(PREFLOW_S, BURNBACK_S, POSTFLOW_S))
+CPU_HOG_WORKERS = 2
+CPU_HOG_LOAD_PERCENT = 60
+# Where stress-ng is missing: one process per worker, busy 60 ms of every 100 ms.
+_BUSY_LOOP = f"""\
+import time
+while True:
+    end = time.monotonic() + {CPU_HOG_LOAD_PERCENT / 1000:g}
+    while time.monotonic() < end:
+        pass
+    time.sleep({(100 - CPU_HOG_LOAD_PERCENT) / 1000:g})
+"""
 NODE_HEARTBEAT_IDS = {name: ids.heartbeat_id(node_id) for name, node_id in
                       [(f"drive{j}", ids.drive_node_id(j)) for j in range(1, ids.JOINT_COUNT + 1)]
                       + [("wps", ids.WPS_NODE_ID)]}
+
+
+def node_flags(program: Path) -> tuple[str, ...]:
+    """LOCKSTEP_NODE_FLAGS with ``program``'s tick as the drives' cycle and SYNC period, and its preflow,
+    burnback and postflow as the power source's job, as the in-process cell sets up its nodes. On the SYNC
+    clock these are ticks: the WPS's own 0.3 s preflow would outlast a 0.1 s preflow and 0.1 s ignition
+    timeout, and its 0.4 s burnback the gap to the next stitch."""
+    from firmware_py.program import load_program
+
+    loaded = load_program(program)
+    arc = loaded.arc
+    return (*LOCKSTEP_NODE_FLAGS, "--cycle-ms", repr(loaded.motion.tick_s * 1e3),
+            *_wps_job_flags(arc.preflow_s, arc.burnback_s, arc.postflow_s))
 
 
 def child_env() -> dict[str, str]:
@@ -94,13 +130,22 @@ def _raw_sockets(channel: str) -> int:
 
 
 class Candump:
-    """``candump -L CHANNEL`` writing ``path``; ready once its socket is in the kernel's list."""
+    """``candump -L CHANNEL`` writing ``path``; ready once its socket is in the kernel's list.
+
+    With a large receive buffer, and ``-d``: a frame the kernel dropped on candump's socket makes
+    ``stop`` fail saying so (candump writes a DROPCOUNT line), not the checks of an incomplete capture.
+    The capture is returned in the order of the kernel timestamps, taken when each frame is queued for
+    delivery. On a 2-CPU guest candump's socket can receive a frame sent from one CPU before an earlier
+    one sent from the other: the controller's SYNC k + 1 before drive 6's answer to SYNC k, which the
+    controller had read before sending it (the checks then saw SYNC k answered by five drives).
+    """
 
     def __init__(self, channel: str, path: Path) -> None:
         self.path = path
         before = _raw_sockets(channel)
         with path.open("w") as out:
-            self.proc = _start(["candump", "-L", channel], stdout=out, stderr=subprocess.PIPE, text=True)
+            self.proc = _start(["candump", "-L", "-d", "-r", str(CANDUMP_RCVBUF_BYTES), channel], stdout=out,
+                               stderr=subprocess.PIPE, text=True)
         deadline = time.monotonic() + 30.0
         while _raw_sockets(channel) <= before:
             if self.proc.poll() is not None or time.monotonic() > deadline:
@@ -114,7 +159,10 @@ class Candump:
             time.sleep(0.5)    # let the kernel hand candump the last frames
             self.proc.send_signal(signal.SIGINT)
             self.proc.wait(timeout=30)
-        return list(can.LogReader(str(self.path)))
+        drops = [line for line in self.path.read_text().splitlines() if line.startswith("DROPCOUNT")]
+        if drops:
+            raise AssertionError(f"candump lost frames, the capture is incomplete: {drops[-1]}")
+        return sorted(can.LogReader(str(self.path)), key=lambda msg: msg.timestamp)
 
 
 class Nodes:
@@ -200,8 +248,7 @@ class Controller:
         self.log_path = work_dir / "run.log"
         self.out_path = work_dir / "run.out"
         argv = weldemu("run", str(program), "--interface", "socketcan", "--channel", channel, "--no-nodes",
-                       "--feedback-timeout-ms", f"{FEEDBACK_TIMEOUT_MS:g}",
-                       "--heartbeat-timeout-ms", f"{CONTROLLER_HEARTBEAT_TIMEOUT_MS:g}", "--log", str(self.log_path),
+                       "--feedback-timeout-ms", f"{FEEDBACK_TIMEOUT_MS:g}", "--log", str(self.log_path),
                        "--report", str(self.report_path), *extra)
         with self.out_path.open("w") as out:
             self.proc = _start(argv, stdout=out, stderr=subprocess.STDOUT, env=child_env())
@@ -250,8 +297,9 @@ def start_session(channel: str, work_dir: Path, node_groups: Sequence[dict] = ({
 
 def run_program(channel: str, program: Path, work_dir: Path, *, node_groups: Sequence[dict] = ({},),
                 extra: Sequence[str] = ()) -> tuple[RunResult, list[can.Message], Session]:
-    """The whole run: capture, nodes, controller to its end, nodes stopped; (result, capture, session)."""
-    session = start_session(channel, work_dir, node_groups)
+    """The whole run: capture, nodes (with ``node_flags(program)`` unless a group gives its own flags),
+    controller to its end, nodes stopped; (result, capture, session)."""
+    session = start_session(channel, work_dir, [{"flags": node_flags(program), **group} for group in node_groups])
     try:
         result = Controller(program, channel, work_dir, extra=extra).wait()
     finally:
@@ -298,3 +346,29 @@ class WeldWatch:
 
     def close(self) -> None:
         self.bus.shutdown()
+
+
+class CpuHog:
+    """``stress-ng --cpu 2 --cpu-load 60`` in the background (without stress-ng: a pure-Python duty-cycle
+    loop per worker), each in its own process group; ``stop()`` ends the group."""
+
+    def __init__(self, work_dir: Path) -> None:
+        stress_ng = shutil.which("stress-ng")
+        if stress_ng is not None:
+            self.tool = "stress-ng"
+            argvs = [[stress_ng, "--cpu", str(CPU_HOG_WORKERS), "--cpu-load", str(CPU_HOG_LOAD_PERCENT),
+                      "--temp-path", str(work_dir), "--timeout", "3600s", "--quiet"]]
+        else:
+            self.tool = "python busy loop"
+            argvs = [[sys.executable, "-c", _BUSY_LOOP]] * CPU_HOG_WORKERS
+        self.procs = [_start(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+                      for argv in argvs]
+
+    def running(self) -> bool:
+        return all(proc.poll() is None for proc in self.procs)
+
+    def stop(self) -> None:
+        for proc in self.procs:
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGTERM)
+            proc.wait(timeout=30)

@@ -12,10 +12,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from procs import HOME_DEG
+from procs import BURNBACK_S, HOME_DEG, POSTFLOW_S, PREFLOW_S
 
 TICK_HZ = 1000
-PREFLOW_S = 0.1
 CRATER_S = 0.1
 IGNITION_RETRIES = 2
 # The TCP at HOME_DEG is (493.614, 0, 107.535) mm, torch down (weldemu fk); with the 3 mm approach
@@ -56,8 +55,8 @@ preflow_s = {PREFLOW_S:g}
 ignition_timeout_s = {ignition_timeout_s:g}
 ignition_retries = {IGNITION_RETRIES}
 retract_s = 0.05
-burnback_s = 0.05
-postflow_s = 0.1
+burnback_s = {BURNBACK_S:g}
+postflow_s = {POSTFLOW_S:g}
 [arc.crater]
 mode = "time"
 time_s = {CRATER_S:g}

@@ -16,22 +16,13 @@ import programs
 from canbus.ids import JOINT_COUNT, Status
 from capture import Capture
 from firmware_py.kinematics import builtin_robot
-from procs import (LOCKSTEP_NODE_FLAGS, POLL_MS, STATUS_PERIOD_MS, Controller, WeldWatch, run_program,
-                   start_session)
+from procs import DEAD_MASTER_MS, LOCKSTEP_NODE_FLAGS, POLL_MS, Controller, WeldWatch, run_program, start_session
 
 EXIT_ABORTED = 3
 WELD_TICKS_BEFORE_FAULT = 200          # ~2 mm into the seam at 10 mm/s
 # Guest scheduling allowance on wall-clock bounds (a TCG guest on a shared host stalls processes for
 # hundreds of ms; see docs/hil.md). Only used where a bound is on wall-clock time.
 SCHEDULING_SLACK_S = 0.5
-
-
-def _flags(**overrides: str) -> tuple[str, ...]:
-    """LOCKSTEP_NODE_FLAGS with some values replaced (``watchdog_ms="3000"``)."""
-    flags = list(LOCKSTEP_NODE_FLAGS)
-    for key, value in overrides.items():
-        flags[flags.index("--" + key.replace("_", "-")) + 1] = value
-    return tuple(flags)
 
 
 def _arc_out_at_end(cap: Capture) -> None:
@@ -70,11 +61,9 @@ def _tcp_y_mm(q_rad: np.ndarray) -> float:
 def test_arc_loss_restart_with_overlap(vcan0, can_utils, tmp_path):
     """``wps:arc_loss=T`` (T s after the arc is established) with ``[arc.loss] mode = "restart"``:
     stop, back up by overlap_mm (never before the seam start), re-ignite. The loss time is relative to
-    the weld, 1.5 s of the nodes' wall clock: 15-120 ticks of a lockstep weld in the guest (12-100 ms
-    a tick), inside the 4 mm seam at any guest speed below real time. How far the torch got in
-    that time depends on the guest, so the expected restart point is computed from the loss point
-    read off the capture; the 0.1 mm overlap is 10 ticks of travel, so it is the overlap, not the
-    clamp at the seam start, whenever the loss came after the 0.05 mm of the acceleration ramp."""
+    the weld, 0.15 s of node time: on the SYNC clock 150 ticks, about 1.5 mm into the 4 mm seam. The
+    expected restart point is computed from the loss point read off the capture; the 0.1 mm overlap is
+    10 ticks of travel, so it is the overlap, not the clamp at the seam start, that is checked."""
     overlap_mm, seam_mm = 0.1, 4.0
     program = programs.write_program(tmp_path / "line.toml", seam_mm=seam_mm, extra=f"""
 [arc.loss]
@@ -82,7 +71,7 @@ mode = "restart"
 overlap_mm = {overlap_mm:g}
 max_restarts = 1
 """)
-    result, frames, _ = run_program(vcan0, program, tmp_path, node_groups=[{"inject": ["wps:arc_loss=1.5"]}])
+    result, frames, _ = run_program(vcan0, program, tmp_path, node_groups=[{"inject": ["wps:arc_loss=0.15"]}])
     assert result.returncode == 0, result.output
     assert (result.report["result"], result.report["stitches"]) == ("ok", 1)
     cap = Capture.decode(frames)
@@ -141,19 +130,20 @@ def test_drive_process_killed(vcan0, can_utils, tmp_path):
 
 
 def test_controller_process_killed(vcan0, can_utils, tmp_path):
-    """SIGKILL of ``weldemu run`` mid-weld: the WPS watchdog puts the arc out (FAULT/WATCHDOG, 0 A)
-    no earlier than the watchdog timeout and within watchdog + status period (+ poll period and the
-    guest scheduling allowance) after the last ArcCommand in the capture."""
-    watchdog_ms = 3000.0
+    """SIGKILL of ``weldemu run`` mid-weld: the nodes, on the SYNC clock, hold their time until no SYNC
+    has come for the dead-master limit (wall clock), then run on the wall clock from the last SYNC, and
+    the WPS watchdog puts the arc out (FAULT/WATCHDOG, 0 A): no earlier than the limit after the last
+    SYNC in the capture, and within limit + watchdog + poll period (+ the guest scheduling allowance)."""
+    watchdog_ms = 20.0
     program = programs.write_program(tmp_path / "line.toml", seam_mm=6.0)
-    session = start_session(vcan0, tmp_path, [{"flags": _flags(watchdog_ms=f"{watchdog_ms:g}")}])
+    session = start_session(vcan0, tmp_path, [{"flags": (*LOCKSTEP_NODE_FLAGS, "--watchdog-ms", f"{watchdog_ms:g}")}])
     watch = WeldWatch(vcan0)
     try:
         ctrl = Controller(program, vcan0, tmp_path)
         watch.wait_weld_ticks(WELD_TICKS_BEFORE_FAULT, ctrl)
         ctrl.proc.kill()
         ctrl.proc.wait()
-        time.sleep(watchdog_ms * 1e-3 + 2.0)
+        time.sleep((DEAD_MASTER_MS + watchdog_ms) * 1e-3 + 2.0)
     finally:
         watch.close()
         frames = session.finish()
@@ -165,8 +155,8 @@ def test_controller_process_killed(vcan0, can_utils, tmp_path):
     frame, _, fault = after[tripped]
     assert fault == "WATCHDOG" and frame.signals["Wps_Current"] == 0 and frame.signals["Wps_ArcEstablished"] == 0
     assert all(state == "WELD" for _, state, _ in after[:tripped])      # the arc burned until the watchdog
-    delay_s = frame.t_s - last_arc.t_s
-    assert watchdog_ms * 1e-3 <= delay_s <= (watchdog_ms + max(STATUS_PERIOD_MS, POLL_MS)) * 1e-3 + SCHEDULING_SLACK_S
+    delay_s = frame.t_s - cap.of("SYNC")[-1].t_s
+    assert DEAD_MASTER_MS * 1e-3 <= delay_s <= (DEAD_MASTER_MS + watchdog_ms + POLL_MS) * 1e-3 + SCHEDULING_SLACK_S
     assert any(f.signals["EMCY_ErrorCode"] == 0xFF14 for f in cap.of("EMCY_Wps") if f.index > last_arc.index)
     assert all(state == "FAULT" for _, state, _ in after[tripped:])
 

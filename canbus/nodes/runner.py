@@ -15,31 +15,37 @@
 * ``serve_on_bus(nodes, bus, stop)``: ``weldemu nodes`` on a real bus. One
   bus object (on socketcan: one socket whose kernel filters are the union of
   the nodes' receive filters) and one thread: wait for a frame at most
-  ``poll_period_s``, then a ``LockstepRunner`` step with the node clock
-  (seconds since start, ``time.monotonic``): the same routing by the nodes'
-  filters and the same drive bank as in-process. Received SYNCs therefore
-  step the drives; the wall clock drives heartbeats and watchdogs. ``stop``
+  ``poll_period_s``, then a ``LockstepRunner`` step with the node clock:
+  the same routing by the nodes' filters and the same drive bank as
+  in-process. The node clock is the wall clock (seconds since start: the
+  real-time case, where the nodes' watchdogs must catch a stalled
+  controller), or the controller's SYNC count (``served.SyncClock``, for
+  lockstep controllers: one step per SYNC, so the nodes' frames do not
+  depend on the host's speed). A step sends its DriveFeedback last. ``stop``
   (a ``threading.Event``, set by the signal handlers) ends the loop, as does
   a bus that fails to receive (interface down: the error is returned, not
   raised, with the statistics so far); the bus is shut down on the way out.
 """
 from __future__ import annotations
 
+import collections
 import itertools
 import logging
 import threading
 import time
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 
 import can
 
+from canbus import ids
 from canbus.bus import STANDARD_ID_MASK, receive_filters
 from canbus.codec import CellCodec
 from canbus.nodes.bank import DriveBank
 from canbus.nodes.base import CanNode, ReceivedFrame
 from canbus.nodes.drive import DriveConfig, DriveNode
 from canbus.nodes.faults import DRIVE_NAMES, NODE_NAMES, WPS_NAME, FaultSpec, faults_for
+from canbus.nodes.served import SyncClock
 from canbus.nodes.wps import WpsConfig, WpsNode
 from weldemu.errors import UserError
 
@@ -185,17 +191,26 @@ class _ServedBus:
     """The node process's bus as its own ``LockstepRunner`` (``self.runner``) sees it.
 
     ``wait`` blocks for the next frame (at most the poll period) and holds
-    it for the step's first ``recv``; frames are counted per receiving node
-    (the runner's routing) and per sender; a send that fails (ENOBUFS on a
-    full tx queue) is counted and dropped, as a node's CAN controller would
-    drop it, and the others go on; sent frames go to the optional
-    ``can.Logger``.
+    it for the next ``step``; the step's ``recv`` gives the held frames, then
+    (``reads_bus``, the wall clock) whatever else waits on the bus, or
+    nothing more (the SYNC clock: a step takes the frames up to its SYNC).
+    Frames are counted per receiving node (the runner's routing) and per
+    sender. A step sends its DriveFeedback frames last, after everything
+    else the nodes sent in it (bank or Python drives alike): a controller
+    holding the six answers to a SYNC has the step's other frames too. A
+    send that fails (ENOBUFS on a full tx queue) is counted and dropped, as
+    a node's CAN controller would drop it, and the others go on; sent frames
+    go to the optional ``can.Logger``.
     """
 
-    def __init__(self, bus: can.BusABC, nodes: Sequence[CanNode], logger: can.Logger | None) -> None:
+    def __init__(self, bus: can.BusABC, nodes: Sequence[CanNode], logger: can.Logger | None,
+                 reads_bus: bool = True) -> None:
         self._bus = bus
-        self._held: can.Message | None = None
+        self._held: collections.deque[can.Message] = collections.deque()
+        self._reads_bus = reads_bus
         self._logger = logger
+        self._feedback_ids = frozenset(ids.drive_feedback_id(j) for j in range(1, ids.JOINT_COUNT + 1))
+        self._feedback: list[can.Message] = []      # this step's DriveFeedback, sent at its end
         self.stats = {node.name: NodeStats() for node in nodes}
         by_dbc_name = {dbc_node_name(node): self.stats[node.name] for node in nodes}
         # Every frame a node sends is a DBC message with that node as its one sender.
@@ -203,19 +218,40 @@ class _ServedBus:
                               for sender in m.senders if sender in by_dbc_name}
         self.runner = LockstepRunner(self, nodes)
 
-    def wait(self, timeout_s: float) -> None:
-        self._held = self._bus.recv(timeout=timeout_s)
+    def wait(self, timeout_s: float) -> can.Message | None:
+        """The next frame (``None``: none within ``timeout_s``), held for the next step."""
+        msg = self._bus.recv(timeout=timeout_s)
+        if msg is not None:
+            self._held.append(msg)
+        return msg
+
+    def step(self, now_s: float) -> None:
+        """A runner step at node time ``now_s``, its DriveFeedback sent last."""
+        self.runner.step(now_s)
+        feedback, self._feedback = self._feedback, []
+        for msg in feedback:
+            self._transmit(msg)
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
-        msg, self._held = self._held, None
-        if msg is None:
+        if self._held:
+            msg = self._held.popleft()
+        elif self._reads_bus:
             msg = self._bus.recv(timeout=timeout)
-        if msg is not None:
-            for node in self.runner.receivers(msg):
-                self.stats[node.name].received += 1
+            if msg is None:
+                return None
+        else:
+            return None
+        for node in self.runner.receivers(msg):
+            self.stats[node.name].received += 1
         return msg
 
     def send(self, msg: can.Message) -> None:
+        if msg.arbitration_id in self._feedback_ids:
+            self._feedback.append(msg)
+        else:
+            self._transmit(msg)
+
+    def _transmit(self, msg: can.Message) -> None:
         stats = self._sender_stats[msg.arbitration_id]
         try:
             self._bus.send(msg)
@@ -243,27 +279,41 @@ class ServeResult:
 
 
 def serve_on_bus(nodes: Sequence[CanNode], bus: can.BusABC, stop: threading.Event, log_path: str | None = None,
-                 poll_period_s: float = DEFAULT_POLL_PERIOD_S, duration_s: float | None = None) -> ServeResult:
-    """Serve ``nodes`` on ``bus`` with the wall clock until ``stop`` is set (or ``duration_s`` passed).
+                 poll_period_s: float = DEFAULT_POLL_PERIOD_S, duration_s: float | None = None,
+                 clock: SyncClock | None = None, wall_clock: Callable[[], float] = time.monotonic) -> ServeResult:
+    """Serve ``nodes`` on ``bus`` until ``stop`` is set (or ``duration_s`` of node time passed).
 
-    ``bus`` should admit ``union_filters(nodes)`` (frames of other ids are
-    delivered to no node). ``log_path`` records every frame the nodes send
-    with ``can.Logger`` (format from the suffix: ``.log`` candump, ``.asc``,
+    Node time is the wall clock (``wall_clock``, seconds since start;
+    ``clock=None``: a step after every wait for a frame), or that of
+    ``clock``, a ``served.SyncClock``: one step at time 0 (the boot-up),
+    then one step per SYNC with the frames up to and including it, and the
+    clock's dead-controller fallback, checked after every wait. ``bus``
+    should admit ``union_filters(nodes)`` (frames of other ids are delivered
+    to no node). ``log_path`` records every frame the nodes send with
+    ``can.Logger`` (format from the suffix: ``.log`` candump, ``.asc``,
     ``.blf`` ...). A receive that fails (``can.CanError``: the interface
     went down, the bus was closed) ends the loop and is returned. The bus is
     shut down and the log flushed and closed on return, also when a node
     raises.
     """
     logger = can.Logger(log_path) if log_path else None
-    served = _ServedBus(bus, nodes, logger)
-    t0 = time.monotonic()
+    served = _ServedBus(bus, nodes, logger, reads_bus=clock is None)
+    t0 = wall_clock()
+    now_s = 0.0
     bus_error = None
     try:
+        if clock is not None:
+            served.step(now_s)
         while not stop.is_set():
             try:      # sends that fail are counted by ``served``: an error here is a receive's
-                served.wait(poll_period_s)
-                now_s = time.monotonic() - t0
-                served.runner.step(now_s)
+                msg = served.wait(poll_period_s)
+                if clock is None:
+                    now_s = wall_clock() - t0
+                elif (step_s := clock.step_time(msg, wall_clock())) is None:
+                    continue
+                else:
+                    now_s = step_s
+                served.step(now_s)
             except can.CanError as exc:
                 bus_error = str(exc)
                 break

@@ -15,10 +15,14 @@ from canbus.ids import JOINT_COUNT
 from canbus.nodes.drive import DriveConfig
 from canbus.nodes.faults import parse_faults
 from canbus.nodes.runner import DEFAULT_POLL_PERIOD_S, build_nodes, parse_only, serve_on_bus, union_filters
+from canbus.nodes.served import DEFAULT_DEAD_MASTER_S, SyncClock
 from canbus.nodes.wps import WpsConfig
 from weldemu.errors import UserError
 
 HELP = "run emulated servo drives and the welding power source on a CAN bus"
+# The power source's job durations (flag, WpsConfig field, what): the program's in-process, flags here.
+_WPS_JOB = (("preflow-ms", "preflow_s", "gas before ignition"), ("burnback-ms", "burnback_s", "wire burn-back"),
+            ("postflow-ms", "postflow_s", "gas after the arc"))
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -31,7 +35,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
                              "(see docs/canbus.md, Nodes)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the noise generators (default 0)")
     parser.add_argument("--duration", type=float, default=None, metavar="S",
-                        help="stop after S seconds (default: until SIGINT/SIGTERM)")
+                        help="stop after S seconds of node time (default: until SIGINT/SIGTERM)")
     parser.add_argument("--log", default=None, metavar="FILE",
                         help="record the frames the nodes send with python-can's Logger (.log, .asc, .blf)")
     parser.add_argument("--setpoint-timeout-ms", type=float, default=None, metavar="MS",
@@ -48,6 +52,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--status-period-ms", type=float, default=None, metavar="MS",
                         help=f"power-source WpsStatus period between changes "
                              f"(default {WpsConfig.status_period_s * 1e3:g})")
+    for flag, attr, what in _WPS_JOB:
+        parser.add_argument(f"--{flag}", type=float, default=None, metavar="MS",
+                            help=f"power-source job: {what} (default {getattr(WpsConfig, attr) * 1e3:g}; "
+                                 "in-process nodes take the program's)")
     parser.add_argument("--cycle-ms", type=float, default=None, metavar="MS",
                         help="drive control cycle: the controller's SYNC period, 1000/tick_hz "
                              f"(default {DriveConfig.cycle_s * 1e3:g}; CiA 301 object 0x1006)")
@@ -55,14 +63,28 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="joint positions of the drives at power-up, degrees (default all 0)")
     parser.add_argument("--poll-ms", type=float, default=DEFAULT_POLL_PERIOD_S * 1e3, metavar="MS",
                         help="longest wait for a frame before a node runs its timers anyway "
-                             f"(default {DEFAULT_POLL_PERIOD_S * 1e3:g}); timers are checked at this granularity")
+                             f"(default {DEFAULT_POLL_PERIOD_S * 1e3:g}); timers are checked at this granularity "
+                             "(--clock sync: a dead controller is noticed)")
+    parser.add_argument("--clock", choices=("wall", "sync"), default="wall",
+                        help="node time: the wall clock (default; real-time controllers), or the count of "
+                             "received SYNCs x --sync-period-ms, one step per SYNC (lockstep controllers: "
+                             "the same frames on a busy host as on an idle one)")
+    parser.add_argument("--sync-period-ms", type=float, default=None, metavar="MS",
+                        help="--clock sync: node time per SYNC, the controller's tick (default: --cycle-ms, "
+                             f"{DriveConfig.cycle_s * 1e3:g})")
+    parser.add_argument("--dead-master-ms", type=float, default=DEFAULT_DEAD_MASTER_S * 1e3, metavar="MS",
+                        help="--clock sync: wall time without a SYNC after which node time follows the wall "
+                             "clock, so that the watchdogs catch a dead controller "
+                             f"(default {DEFAULT_DEAD_MASTER_S * 1e3:g})")
 
 
-def _positive_ms(name: str, value: float | None) -> float | None:
+def _seconds_of_ms(name: str, value: float | None, finite: bool = False, zero: bool = False) -> float | None:
+    """Seconds of flag ``--name``'s milliseconds (``None`` stays ``None``): > 0 (>= 0 with ``zero``)."""
     if value is None:
         return None
-    if not value > 0:
-        raise UserError(f"--{name}: must be > 0 ms, got {value:g}")
+    if not (value >= 0 if zero else value > 0) or (finite and not math.isfinite(value)):
+        raise UserError(f"--{name}: must be {'finite and ' if finite else ''}{'>=' if zero else '>'} 0 ms, "
+                        f"got {value:g}")
     return value * 1e-3
 
 
@@ -89,16 +111,21 @@ def main(args: argparse.Namespace) -> int:
     drive_config = DriveConfig(seed=args.seed)
     for flag, attr in (("cycle-ms", "cycle_s"), ("setpoint-timeout-ms", "setpoint_timeout_s"),
                        ("sync-timeout-ms", "sync_timeout_s"), ("heartbeat-timeout-ms", "heartbeat_timeout_s")):
-        value = _positive_ms(flag, getattr(args, flag.replace("-", "_")))
+        value = _seconds_of_ms(flag, getattr(args, flag.replace("-", "_")))
         if value is not None:
             drive_config = dataclasses.replace(drive_config, **{attr: value})
     wps_config = WpsConfig(seed=args.seed)
-    for flag, attr in (("watchdog-ms", "watchdog_timeout_s"), ("ignition-timeout-ms", "ignition_timeout_s"),
-                       ("status-period-ms", "status_period_s")):
-        value = _positive_ms(flag, getattr(args, flag.replace("-", "_")))
+    for flag, attr, zero in (("watchdog-ms", "watchdog_timeout_s", False),
+                             ("ignition-timeout-ms", "ignition_timeout_s", False),
+                             ("status-period-ms", "status_period_s", False),
+                             *((flag, attr, True) for flag, attr, _ in _WPS_JOB)):
+        value = _seconds_of_ms(flag, getattr(args, flag.replace("-", "_")), finite=zero, zero=zero)
         if value is not None:
             wps_config = dataclasses.replace(wps_config, **{attr: value})
-    poll_period_s = _positive_ms("poll-ms", args.poll_ms)
+    poll_period_s = _seconds_of_ms("poll-ms", args.poll_ms)
+    sync_period_s = _seconds_of_ms("sync-period-ms", args.sync_period_ms, finite=True) or drive_config.cycle_s
+    dead_master_s = _seconds_of_ms("dead-master-ms", args.dead_master_ms, finite=True)
+    clock = SyncClock(sync_period_s, dead_master_s) if args.clock == "sync" else None
     codec = CellCodec()
     nodes = build_nodes(codec, names, faults, drive_config, wps_config,
                         initial_positions_rad=_joint_degrees(args.initial_deg))
@@ -111,10 +138,14 @@ def main(args: argparse.Namespace) -> int:
 
     previous = {sig: signal.signal(sig, _on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        logging.info("running %s%s", ", ".join(names),
-                     f" with {', '.join(str(f) for f in faults)}" if faults else "")
+        logging.info("running %s%s, %s", ", ".join(names),
+                     f" with {', '.join(str(f) for f in faults)}" if faults else "",
+                     "wall clock" if clock is None else
+                     f"SYNC clock ({clock.period_s * 1e3:g} ms a SYNC, dead controller after "
+                     f"{clock.dead_master_s * 1e3:g} ms)")
         result = serve_on_bus(nodes, bus_from_args(args, can_filters=union_filters(nodes)), stop,
-                              log_path=args.log, poll_period_s=poll_period_s, duration_s=args.duration)
+                              log_path=args.log, poll_period_s=poll_period_s, duration_s=args.duration,
+                              clock=clock)
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
