@@ -5,6 +5,11 @@ has: the exit status, the report, and the frames on the bus (the ``--log``
 decoded with cantools, or a tap bus on the same virtual channel when the
 log itself is what fails). "Arc out" means the last ArcCommand the
 controller sent is OFF and the power source's last status shows no arc.
+
+Items 5 and 6 (derived values, hostile program files, tiny minimums) are
+reproduced in ``test_program_limits.py`` and item 8 (the console) in
+``test_console_failsafe.py``, beside the code they test; this module has
+the others.
 """
 from __future__ import annotations
 
