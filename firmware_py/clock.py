@@ -43,6 +43,7 @@ import sys
 import time
 from collections import deque
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Callable, Iterator, Protocol
 
 NS_PER_S = 1_000_000_000
@@ -57,6 +58,32 @@ _MCL_CURRENT = 1  # sys/mman.h
 _MCL_FUTURE = 2
 
 WarnFn = Callable[[str], None]
+
+
+def cpu_steal_ns(stat_text: str, cpus: set[int]) -> int | None:
+    """The steal time of ``cpus`` in ``stat_text`` (the text of Linux's /proc/stat), ns.
+
+    Steal is the time a hypervisor ran something else while the guest's CPU
+    had work (the eighth value of a ``cpuN`` line, in USER_HZ ticks, so a
+    resolution of 10 ms at the usual 100 Hz). None when no line of ``cpus``
+    carries it (not Linux, an old kernel, a CPU not listed).
+    """
+    ns_per_tick = NS_PER_S // os.sysconf("SC_CLK_TCK")
+    total, found = 0, False
+    for line in stat_text.splitlines():
+        name, *values = line.split()
+        if name.startswith("cpu") and name[3:].isdigit() and int(name[3:]) in cpus and len(values) >= 8:
+            total += int(values[7])
+            found = True
+    return total * ns_per_tick if found else None
+
+
+def host_steal_ns() -> int | None:
+    """The steal time so far of the CPUs this process may run on (:func:`cpu_steal_ns`), or None."""
+    try:
+        return cpu_steal_ns(Path("/proc/stat").read_text(), os.sched_getaffinity(0))
+    except (OSError, AttributeError):     # no /proc, or no sched_getaffinity (not Linux)
+        return None
 
 
 def warn_stderr(message: str) -> None:
@@ -217,9 +244,11 @@ class RealtimeClock(_SectionClock):
         self.settings = RealtimeSettings(priority=priority, cpu=cpu, lock_memory=lock_memory, gc_freeze=gc_freeze)
         self._sleeper = _AbsoluteSleeper()
         self.t0_ns = 0
+        self._steal_at_start_ns: int | None = None
 
     def start(self) -> None:
         """Set t0 to now: tick 0 is now, the first ``wait_next()`` targets t0 + P."""
+        self._steal_at_start_ns = host_steal_ns()
         self.t0_ns = time.monotonic_ns()
         self._wake_ns = self.t0_ns
         self.tick = 0
@@ -232,6 +261,17 @@ class RealtimeClock(_SectionClock):
     def now_ns(self) -> int:
         """Current CLOCK_MONOTONIC time in ns."""
         return time.monotonic_ns()
+
+    def host_steal_ns(self) -> int | None:
+        """The hypervisor's steal time on this process's CPUs since ``start()`` (None: unknown).
+
+        On a virtual machine the host can stop a CPU for milliseconds while the
+        guest's loop has work, whatever its scheduling priority: this is the
+        share of the lateness no setting inside the guest can remove."""
+        now = host_steal_ns()
+        if now is None or self._steal_at_start_ns is None:
+            return None
+        return now - self._steal_at_start_ns
 
     def wait_next(self) -> int:
         """Wait for the next deadline; return the wake-up lateness in ns.

@@ -85,7 +85,10 @@ def timing_section(lateness: LatencyRecorder, clock: TickClock) -> dict[str, obj
     """The report's ``timing`` section of a run on ``clock`` with the wake-up lateness ``lateness``.
 
     Deadlines are the clock's ``tick`` (each one served or missed: the
-    ticks served are the lateness samples). Raises ``ValueError`` when a
+    ticks served are the lateness samples). ``host_steal_ms`` is the time a
+    hypervisor took from the loop's CPUs meanwhile (None: not known); it
+    does not enter the verdict, which judges what the cell's nodes see, but
+    says how much of the lateness came from outside the machine. Raises ``ValueError`` when a
     real-time run recorded no lateness.
     """
     if not clock.realtime:
@@ -95,6 +98,7 @@ def timing_section(lateness: LatencyRecorder, clock: TickClock) -> dict[str, obj
     watchdog = tightest_watchdog(period_ns / NS_PER_S)
     budget_ns = watchdog.stall_budget_ns()
     deadlines, missed = clock.tick, clock.missed_deadlines
+    steal_ns = clock.host_steal_ns()
     return {
         "clock": "realtime",
         "verdict": verdict(deadlines, missed, int(lateness.samples_ns.max()), clock.longest_stall_ns,
@@ -105,6 +109,7 @@ def timing_section(lateness: LatencyRecorder, clock: TickClock) -> dict[str, obj
         "lateness_us": {"p50": summary.p50_us, "p99": summary.p99_us, "p999": summary.p999_us,
                         "max": summary.max_us},
         "longest_stall_ms": clock.longest_stall_ns / NS_PER_MS,
+        "host_steal_ms": None if steal_ns is None else steal_ns / NS_PER_MS,
         "limits": {
             "met_max_lateness_us": MET_MAX_LATENESS_PERIOD_FRACTION * period_ns / NS_PER_US,
             "violated_missed_pct": VIOLATED_MISSED_PCT,
@@ -118,9 +123,10 @@ def timing_summary(section: dict[str, object]) -> str:
     """The run summary line's part: ``timing met: 0 of 13277 deadlines missed, ...``."""
     if section["verdict"] == LOCKSTEP:
         return "timing lockstep"
-    lateness = section["lateness_us"]
+    lateness, steal_ms = section["lateness_us"], section["host_steal_ms"]
     return (f"timing {section['verdict']}: {section['missed_deadlines']} of {section['deadlines']} deadlines "
-            f"missed, lateness p99 {lateness['p99']:.0f} us, longest stall {section['longest_stall_ms']:.1f} ms")
+            f"missed, lateness p99 {lateness['p99']:.0f} us, longest stall {section['longest_stall_ms']:.1f} ms"
+            + (f", host steal {steal_ms:.0f} ms" if steal_ms else ""))
 
 
 def stall_note(stall_ns: int, period_s: float) -> str:

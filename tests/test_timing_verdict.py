@@ -1,12 +1,13 @@
 """The timing verdict: limits worked out by hand from the cell's defaults, synthetic lateness series,
 and one real-clock run with an injected 30 ms stall (only lower bounds of wall time are asserted)."""
+import os
 import time
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
-from firmware_py.clock import LockstepClock, RealtimeClock
+from firmware_py.clock import LockstepClock, RealtimeClock, cpu_steal_ns
 from firmware_py.stats import LatencyRecorder
 from firmware_py.timing import (node_watchdogs, stall_note, tightest_watchdog, timing_section, timing_summary,
                                 verdict)
@@ -47,10 +48,10 @@ def test_verdict_boundaries(deadlines, missed, max_lateness, stall, expected):
     assert verdict(deadlines, missed, max_lateness, stall, P, BUDGET) == expected
 
 
-def _realtime(tick, missed, longest_stall_ns, period_ns=P):
+def _realtime(tick, missed, longest_stall_ns, period_ns=P, steal_ns=None):
     """A clock's counters after a run (what ``timing_section`` reads)."""
     return SimpleNamespace(realtime=True, period_ns=period_ns, tick=tick, missed_deadlines=missed,
-                           longest_stall_ns=longest_stall_ns)
+                           longest_stall_ns=longest_stall_ns, host_steal_ns=lambda: steal_ns)
 
 
 def test_section_figures_of_a_synthetic_series_use_nearest_rank_percentiles():
@@ -65,7 +66,7 @@ def test_section_figures_of_a_synthetic_series_use_nearest_rank_percentiles():
     expected_us["max"] = 7400.0
     assert section["lateness_us"] == pytest.approx(expected_us, abs=1e-9)
     assert (section["deadlines"], section["missed_deadlines"], section["missed_pct"]) == (1009, 12, 1.189)
-    assert section["longest_stall_ms"] == 7.4
+    assert (section["longest_stall_ms"], section["host_steal_ms"]) == (7.4, None)
     assert section["verdict"] == "degraded"             # missed, but the stall is below 9 ms
     assert section["limits"] == {"met_max_lateness_us": 500.0, "violated_missed_pct": 10.0,
                                  "violated_stall_ms": 9.0, "tightest_watchdog": "drive SYNC timeout"}
@@ -78,6 +79,30 @@ def test_section_of_the_issues_run_is_violated_by_the_missed_share():
     assert (section["verdict"], section["missed_pct"]) == ("violated", 72.26)
     assert timing_summary(section) == ("timing violated: 9594 of 13277 deadlines missed, lateness p99 20 us, "
                                        "longest stall 8.0 ms")
+
+
+def test_host_steal_is_reported_beside_the_verdict_not_in_it():
+    recorder = LatencyRecorder(1000)
+    recorder.extend(np.full(997, 20_000))
+    section = timing_section(recorder, _realtime(tick=1000, missed=3, longest_stall_ns=2_500_000,
+                                                 steal_ns=40_000_000))
+    assert (section["verdict"], section["host_steal_ms"]) == ("degraded", 40.0)
+    assert timing_summary(section).endswith("longest stall 2.5 ms, host steal 40 ms")
+
+
+STAT = """cpu  7485 0 468 42788 499 0 18 8 0 0
+cpu0 3700 0 230 21000 250 0 9 3 0 0
+cpu1 3785 0 238 21788 249 0 9 5 0 0
+intr 123 0 0
+"""
+
+
+def test_cpu_steal_sums_the_eighth_column_of_the_given_cpus_in_user_hz_ticks():
+    ns_per_tick = 1_000_000_000 // os.sysconf("SC_CLK_TCK")
+    assert cpu_steal_ns(STAT, {1}) == 5 * ns_per_tick
+    assert cpu_steal_ns(STAT, {0, 1}) == 8 * ns_per_tick      # not the aggregate "cpu" line again
+    assert cpu_steal_ns(STAT, {2}) is None
+    assert cpu_steal_ns("cpu0 1 2 3 4\n", {0}) is None          # a kernel without the steal column
 
 
 def test_section_of_an_on_time_run_is_met():
