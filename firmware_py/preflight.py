@@ -5,7 +5,8 @@ code as the live loop, with a nominal power source (the arc is established
 ``ARC_DETECT_S`` after ARC_ON and goes out at OFF), collects the torch pose of
 every tick, solves the inverse kinematics along it on one branch and checks
 every sample against the joint limits and every tick-to-tick step against
-the joint velocity and acceleration limits. The first violation is reported
+the joint velocity and acceleration limits (each joint's rating, capped by
+the emulated drives' limits: :func:`cell_robot`). The first violation is reported
 with the seam, the pass, the distance along the seam and the joint.
 
 The joint moves between passes (MOVE_TO_START, to the next pass, HOME) are
@@ -21,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from canbus.nodes.servo import ServoLimits
 from firmware_py.job import PassJob, plan_passes
 from firmware_py.kinematics import DHRobot, UnreachablePoseError
 from firmware_py.pattern.stitch import ArcFeedback, ArcMode, StitchState
@@ -144,9 +146,15 @@ def check_rates(job: PassJob, q: Array, s_mm: Array, robot: DHRobot, tick_s: flo
     return peaks[0], peaks[1]
 
 
+def cell_robot(program: Program, drive: ServoLimits = ServoLimits()) -> DHRobot:
+    """The program's arm with its joint ratings capped by the drives' limits: what pre-flight checks
+    and the joint moves are planned against, so no drive faults on a motion pre-flight passed."""
+    return program.robot.build().with_rates_capped(drive.velocity_max_rad_s, drive.acceleration_max_rad_s2)
+
+
 def preflight(program: Program) -> FlightPlan:
     """Dry-run and check the whole program; raises :class:`PreflightError` (a ``UserError``)."""
-    robot = program.robot.build()
+    robot = cell_robot(program)
     q_home = home_position(program, robot)
     tick_s = program.motion.tick_s
     plans = []

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import can
 import cantools
+import numpy as np
 import pytest
 
 import weldemu.commands.run as run_command
@@ -421,3 +422,49 @@ def _no_inherited_can_config(monkeypatch):
     for name in ("CAN_INTERFACE", "CAN_CHANNEL", "CAN_BITRATE", "CAN_CONFIG"):
         monkeypatch.delenv(name, raising=False)
     os.environ.setdefault("PYTHONUNBUFFERED", "1")
+
+
+# ---- what pre-flight passes, the drives accept ------------------------------------------
+
+NINH2022_RATED_DEG_S = np.array([150, 150, 180, 300, 300, 400])     # the arm's data (robots.py, the paper)
+DRIVE_VELOCITY_MAX_RAD_S = 7.0                                       # ServoLimits' documented default
+HALF_SPEED = 0.5                                                     # joint moves at half the rated speed
+# A step between two setpoints as the log carries them is off by up to one quantum of each.
+STEP_TOLERANCE_RAD = 2 * DB.get_message_by_name("JointSetpoints").get_signal_by_name("SP_J6").scale
+
+
+def _largest_setpoint_steps_rad(run) -> np.ndarray:
+    _, q = run.setpoints()
+    return np.abs(np.diff(q, axis=0)).max(axis=0)
+
+
+def test_a_fast_wrist_move_pre_flight_passes_runs_without_a_drive_fault(tmp_path):
+    # Joint 6 starts 170 deg from the seam's: the move to the start reaches half of joint 6's rated
+    # 400 deg/s, beyond the 3.0 rad/s a drive allowed before its limit covered the arm's ratings.
+    program = write_program(tmp_path, length_mm=5.0)
+    program.write_text(program.read_text().replace("home_deg = [0, 90, -120, 0, -120, 0]",
+                                                   "home_deg = [0, 90, -120, 0, -120, -170]"))
+    run = run_program(tmp_path, program)
+    assert (run.exit_code, run.report["result"], run.report["emcy_total"]) == (0, "ok", 0), run.report["fault"]
+    joint6_step_rad = _largest_setpoint_steps_rad(run)[5]
+    assert 3.0e-3 < joint6_step_rad <= HALF_SPEED * np.radians(NINH2022_RATED_DEG_S[5]) * 1e-3 + STEP_TOLERANCE_RAD
+
+
+def test_an_arm_without_ratings_moves_within_the_drives_limits(tmp_path):
+    # The ninh2022 geometry as a DH table without speed ratings: the joint moves are planned against
+    # the drives' limits instead of jumping.
+    program = write_program(tmp_path, length_mm=5.0)
+    program.write_text(program.read_text().replace('builtin = "ninh2022"\n', "").replace(
+        "home_deg = [0, 90, -120, 0, -120, 0]", """home_deg = [0, 90, -120, 0, -120, -170]
+[robot.dh]
+a_m = [0.120, 0.270, 0.205, 0.0, 0.0, 0.0]
+alpha_deg = [-90, 0, -90, -90, 90, 0]
+d_m = [0.150, 0.0, 0.0, 0.238, 0.0, 0.339]
+theta_offset_deg = [0, 90, 0, 0, 0, 0]
+joint_sign = [1, -1, 1, 1, 1, 1]
+limits_deg = [[-170, 170], [-10, 190], [-170, 170], [-190, 190], [-135, 135], [-360, 360]]"""))
+    run = run_program(tmp_path, program)
+    assert (run.exit_code, run.report["result"], run.report["emcy_total"]) == (0, "ok", 0), run.report["fault"]
+    steps_rad = _largest_setpoint_steps_rad(run)
+    assert steps_rad[5] > 3.0e-3                               # the move is fast ...
+    assert steps_rad.max() <= HALF_SPEED * DRIVE_VELOCITY_MAX_RAD_S * 1e-3 + STEP_TOLERANCE_RAD   # ... and planned

@@ -45,7 +45,10 @@ class ServoLimits:
     (0..1) of the target's velocity fed forward.
     """
 
-    velocity_max_rad_s: float = 3.0
+    # Above every rating of the built-in arm (ninh2022: joint 6 at 400 deg/s = 6.98 rad/s, 1600
+    # deg/s^2 = 27.9 rad/s^2): pre-flight holds each joint to min(its rating, these), so a program
+    # it passes never trips a drive's VELOCITY_LIMIT.
+    velocity_max_rad_s: float = 7.0
     acceleration_max_rad_s2: float = 30.0
     jerk_max_rad_s3: float | None = None
     position_gain_1_s: float = 300.0

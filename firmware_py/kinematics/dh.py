@@ -148,6 +148,13 @@ class DHRobot:
         return DHRobot(self.a, self.alpha, self.d, self.theta_offset, self.joint_sign, self.limits,
                        self.max_velocity_rad_s, self.max_accel_rad_s2, tool, self.name)
 
+    def with_rates_capped(self, max_velocity_rad_s: float, max_accel_rad_s2: float) -> DHRobot:
+        """Same arm with every joint's speed and acceleration rating at most the given ones
+        (the limits of the drives it runs on; a rating left unset, inf, becomes the drive's)."""
+        return DHRobot(self.a, self.alpha, self.d, self.theta_offset, self.joint_sign, self.limits,
+                       np.minimum(self.max_velocity_rad_s, max_velocity_rad_s),
+                       np.minimum(self.max_accel_rad_s2, max_accel_rad_s2), self.tool, self.name)
+
     @cached_property
     def tool_inverse(self) -> Array:
         return invert_transform(self.tool)
