@@ -158,6 +158,34 @@ def test_a_bias_the_field_can_carry_somewhere_within_the_limits_is_accepted():
         assert len(build_nodes(CODEC, faults=parse_faults([spec]))) == 7
 
 
+@pytest.mark.parametrize("initial_deg, message", [
+    ("721,0,0,0,0,0", "--initial-deg: joint 1 at 721 deg is outside DF1_ActualPos's range [-720, 720] deg"),
+    ("0,0,0,0,0,-1e4", "--initial-deg: joint 6 at -10000 deg is outside DF6_ActualPos's range [-720, 720] deg"),
+])
+def test_a_power_up_position_no_feedback_can_carry_is_one_line_exit_2(initial_deg, message):
+    done = subprocess.run([sys.executable, "-m", "weldemu", "nodes", "--interface", "virtual", "--channel",
+                           "failsafe-initial", "--duration", "0.1", "--initial-deg", initial_deg],
+                          capture_output=True, text=True, timeout=60)
+    assert (done.returncode, done.stdout, done.stderr.splitlines()) == (2, "", [f"weldemu nodes: error: {message}"])
+
+
+def test_a_power_up_position_at_the_field_limit_is_accepted():
+    nodes = build_nodes(CODEC, initial_positions_rad=[POS_MAX_RAD, -POS_MAX_RAD, 0, 0, 0, 0])
+    assert len(nodes) == 7
+
+
+@pytest.mark.parametrize("flag", ["--setpoint-timeout-ms", "--sync-timeout-ms", "--heartbeat-timeout-ms",
+                                  "--watchdog-ms", "--ignition-timeout-ms", "--status-period-ms", "--cycle-ms",
+                                  "--poll-ms", "--burnback-ms"])
+def test_no_node_timer_takes_an_infinite_time(flag):
+    # An infinite watchdog would be a watchdog switched off; an infinite poll would stop every timer.
+    done = subprocess.run([sys.executable, "-m", "weldemu", "nodes", "--interface", "virtual", "--channel",
+                           "failsafe-inf", "--duration", "0.1", flag, "inf"], capture_output=True, text=True, timeout=60)
+    relation = ">=" if flag == "--burnback-ms" else ">"
+    assert (done.returncode, done.stderr.splitlines()) == (
+        2, [f"weldemu nodes: error: {flag}: must be finite and {relation} 0 ms, got inf"])
+
+
 class BankTwin:
     """The same frames to a runner with the C drive bank and to one without (the Python reference)."""
 

@@ -165,6 +165,10 @@ class DriveNode(CanNode):
         self._freeze = tuple(f for f in self.faults if f.kind is FaultKind.FREEZE)
         position = codec.message(f"DriveFeedback{joint}").get_signal_by_name(f"DF{joint}_ActualPos")
         self._report_lo_rad, self._report_hi_rad = position.minimum, position.maximum
+        if not position.minimum <= initial_position_rad <= position.maximum:
+            raise UserError(
+                f"--initial-deg: joint {joint} at {math.degrees(initial_position_rad):g} deg is outside "
+                f"{position.name}'s range [{math.degrees(position.minimum):g}, {math.degrees(position.maximum):g}] deg")
         for f in self._bias:
             if f.value + cfg.position_min_rad > position.maximum or f.value + cfg.position_max_rad < position.minimum:
                 raise UserError(

@@ -78,13 +78,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
                              f"(default {DEFAULT_DEAD_MASTER_S * 1e3:g})")
 
 
-def _seconds_of_ms(name: str, value: float | None, finite: bool = False, zero: bool = False) -> float | None:
-    """Seconds of flag ``--name``'s milliseconds (``None`` stays ``None``): > 0 (>= 0 with ``zero``)."""
+def _seconds_of_ms(name: str, value: float | None, zero: bool = False) -> float | None:
+    """Seconds of flag ``--name``'s milliseconds (``None`` stays ``None``): finite and > 0 (>= 0 with
+    ``zero``). No watchdog can be switched off by an infinite timeout."""
     if value is None:
         return None
-    if not (value >= 0 if zero else value > 0) or (finite and not math.isfinite(value)):
-        raise UserError(f"--{name}: must be {'finite and ' if finite else ''}{'>=' if zero else '>'} 0 ms, "
-                        f"got {value:g}")
+    if not math.isfinite(value) or not (value >= 0 if zero else value > 0):
+        raise UserError(f"--{name}: must be finite and {'>=' if zero else '>'} 0 ms, got {value:g}")
     return value * 1e-3
 
 
@@ -119,12 +119,12 @@ def main(args: argparse.Namespace) -> int:
                              ("ignition-timeout-ms", "ignition_timeout_s", False),
                              ("status-period-ms", "status_period_s", False),
                              *((flag, attr, True) for flag, attr, _ in _WPS_JOB)):
-        value = _seconds_of_ms(flag, getattr(args, flag.replace("-", "_")), finite=zero, zero=zero)
+        value = _seconds_of_ms(flag, getattr(args, flag.replace("-", "_")), zero=zero)
         if value is not None:
             wps_config = dataclasses.replace(wps_config, **{attr: value})
     poll_period_s = _seconds_of_ms("poll-ms", args.poll_ms)
-    sync_period_s = _seconds_of_ms("sync-period-ms", args.sync_period_ms, finite=True) or drive_config.cycle_s
-    dead_master_s = _seconds_of_ms("dead-master-ms", args.dead_master_ms, finite=True)
+    sync_period_s = _seconds_of_ms("sync-period-ms", args.sync_period_ms) or drive_config.cycle_s
+    dead_master_s = _seconds_of_ms("dead-master-ms", args.dead_master_ms)
     clock = SyncClock(sync_period_s, dead_master_s) if args.clock == "sync" else None
     codec = CellCodec()
     nodes = build_nodes(codec, names, faults, drive_config, wps_config,
