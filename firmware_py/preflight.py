@@ -17,13 +17,14 @@ from __future__ import annotations
 
 from array import array
 
+import threading
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
 from canbus.nodes.servo import ServoLimits
-from firmware_py.job import PassJob, plan_passes
+from firmware_py.job import PassJob, PassRuntime, plan_passes
 from firmware_py.kinematics import DHRobot, UnreachablePoseError
 from firmware_py.pattern.stitch import ArcFeedback, ArcMode, StitchState
 from firmware_py.program import MAX_PASS_TICKS, Program
@@ -99,20 +100,29 @@ def home_position(program: Program, robot: DHRobot) -> Array:
     return q
 
 
-def dry_run(program: Program, job: PassJob) -> tuple[Array, Array]:
-    """(poses (N, 4, 4) m, s_mm (N,)) of one pass with the nominal power source."""
-    runtime = job.runtime(program)
-    source = NominalPowerSource(program.motion.tick_s)
+class DryRunCancelled(Exception):
+    """A dry run's ``cancel`` event was set (the run ended, the console closed)."""
+
+
+def step_to_end(runtime: PassRuntime, source: NominalPowerSource, mode: ArcMode = ArcMode.OFF,
+                first: tuple[Array, float] | None = None,
+                cancel: threading.Event | None = None) -> tuple[Array, Array]:
+    """(poses (N, 4, 4) m, s_mm (N,)) of ``runtime`` stepped to its pass's end (it is used up) by the
+    loop's code with the nominal ``source``, from the arc command ``mode``; ``first`` (pose, s_mm)
+    leads the samples. Raises PreflightError when the pass does not finish or its sequence faults,
+    DryRunCancelled as soon as ``cancel`` is set."""
+    job = runtime.job
     # Poses go into arrays a chunk at a time: as nested lists a long pass would take ~2 KB a tick.
     chunks: list[Array] = []
-    pending = [runtime.start_pose()]
-    s_mm = array("d", [job.stitches[0].start_mm])
-    mode = ArcMode.OFF
+    pending = [first[0]] if first is not None else []
+    s_mm = array("d", [first[1]] if first is not None else [])
     while not runtime.finished:
         cmd, pose = runtime.step(source.feedback(mode))
         mode = cmd.mode
         pending.append(pose)
         s_mm.append(cmd.s_mm)
+        if cancel is not None and cancel.is_set():
+            raise DryRunCancelled()
         if len(pending) == _POSE_CHUNK:
             chunks.append(np.array(pending))
             pending = []
@@ -123,7 +133,25 @@ def dry_run(program: Program, job: PassJob) -> tuple[Array, Array]:
                              f"({runtime.sequencer.fault.value})")
     if pending:
         chunks.append(np.array(pending))
-    return np.concatenate(chunks), np.frombuffer(s_mm, dtype=np.float64)
+    poses = np.concatenate(chunks) if chunks else np.zeros((0, 4, 4))
+    return poses, np.frombuffer(s_mm, dtype=np.float64)
+
+
+def dry_run(program: Program, job: PassJob) -> tuple[Array, Array]:
+    """(poses (N, 4, 4) m, s_mm (N,)) of one pass with the nominal power source, its start pose first."""
+    runtime = job.runtime(program)
+    return step_to_end(runtime, NominalPowerSource(program.motion.tick_s),
+                       first=(runtime.start_pose(), job.stitches[0].start_mm))
+
+
+def solve_pass(job: PassJob, poses: Array, s_mm: Array, robot: DHRobot, q_start_rad: Array) -> Array:
+    """The IK branch (N, 6) along ``poses`` nearest from ``q_start_rad``; raises naming an unreachable pose."""
+    try:
+        return robot.ik_nearest_path(poses, q_start_rad)
+    except UnreachablePoseError as exc:
+        k = exc.pose_index if exc.pose_index is not None else 0
+        raise PreflightError(f"{job.label}: unreachable at {s_mm[k]:.1f} mm along {job.seam_name} "
+                             f"({exc})") from None
 
 
 def check_rates(job: PassJob, q: Array, s_mm: Array, robot: DHRobot, tick_s: float) -> tuple[float, float]:
@@ -162,12 +190,7 @@ def preflight(program: Program) -> FlightPlan:
     peak_v = peak_a = 0.0
     for job in plan_passes(program):
         poses, s_mm = dry_run(program, job)
-        try:
-            q = robot.ik_nearest_path(poses, q_ref)
-        except UnreachablePoseError as exc:
-            k = exc.pose_index if exc.pose_index is not None else 0
-            raise PreflightError(f"{job.label}: unreachable at {s_mm[k]:.1f} mm along {job.seam_name} "
-                                 f"({exc})") from None
+        q = solve_pass(job, poses, s_mm, robot, q_ref)
         v, a = check_rates(job, q, s_mm, robot, tick_s)
         peak_v, peak_a = max(peak_v, v), max(peak_a, a)
         plans.append(PassPlan(job, q, s_mm))
