@@ -106,21 +106,66 @@ class FrameRecorder(can.Listener):
         self.stop()
 
 
+#: python-can's text-format readers, which take an open file: read through a line counter for error messages.
+TEXT_READERS: dict[str, type[can.io.generic.TextIOMessageReader]] = {
+    ".log": can.CanutilsLogReader, ".asc": can.ASCReader, ".trc": can.TRCReader, ".csv": can.CSVReader}
+
+
+class _CountedLines:
+    """A text file whose line iteration counts the lines taken (the reader's position, for errors)."""
+
+    def __init__(self, path: Path) -> None:
+        self._file = open(path, encoding="utf-8", errors="replace")  # noqa: SIM115 - the reader closes it
+        self.line = 0
+
+    def __iter__(self) -> _CountedLines:
+        return self
+
+    def __next__(self) -> str:
+        text = next(self._file)
+        self.line += 1
+        return text
+
+    def close(self) -> None:
+        self._file.close()
+
+
 def read_log(path: str | Path) -> Iterator[can.Message]:
-    """The frames of a log file, in file order, through ``can.LogReader``.
+    """The frames of a log file, in file order, through python-can's readers.
 
     ASC and BLF store times relative to the start of the measurement; their
     timestamps come back relative to it (emulated time starting at 0 reads
-    back unchanged).
+    back unchanged). A file the reader cannot parse is a ``UserError``
+    naming the file and the line (text formats) or the frame it failed after.
     """
-    if not Path(path).is_file():
+    path = Path(path)
+    if not path.is_file():
         raise UserError(f"log: no such file {path}")
+    lines = None
     try:
-        reader = can.LogReader(str(path))
-    except ValueError as exc:
-        raise UserError(f"log: cannot read {path}: {exc}") from exc
+        text_reader = TEXT_READERS.get(path.suffix.lower())
+        if text_reader is not None:
+            lines = _CountedLines(path)
+            reader = text_reader(file=lines)
+        else:
+            reader = can.LogReader(str(path))
+    except OSError as exc:
+        raise UserError(f"log: cannot read {path}: {exc}") from None
+    except Exception as exc:  # noqa: BLE001 - python-can's parsers raise any type on a malformed file
+        raise UserError(f"log: cannot read {path}: {type(exc).__name__}: {exc}") from None
+    frames = 0
     with reader:
-        yield from reader
+        iterator = iter(reader)
+        while True:
+            try:
+                msg = next(iterator)
+            except StopIteration:
+                return
+            except Exception as exc:  # noqa: BLE001 - as above
+                where = f"line {lines.line}" if lines is not None else f"after frame {frames}"
+                raise UserError(f"log: cannot read {path} at {where}: {type(exc).__name__}: {exc}") from None
+            frames += 1
+            yield msg
 
 
 def replay(path: str | Path, bus: can.BusABC, *, paced: bool = False) -> int:

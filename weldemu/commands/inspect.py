@@ -22,12 +22,16 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="weld program: its robot and tool for FK, its seams and settings for comparison")
     parser.add_argument("--plot", type=Path, metavar="OUT.png", help="write a figure of path, weave, joints, SYNC")
     parser.add_argument("--json", action="store_true", help="print the inspection as JSON instead of text")
+    parser.add_argument("--check", action="store_true",
+                        help="judge the capture (bus, arc ends, and with --program the measured figures "
+                             "within tolerance): exit 1 if a check fails (docs/inspect.md, Checks)")
 
 
 def main(args: argparse.Namespace) -> int:
     # heavy imports after argument parsing so `weldemu --help` stays fast
     from weldemu.inspect.analysis import inspect_log
-    from weldemu.inspect.report import format_text, to_dict
+    from weldemu.inspect.checks import run_checks
+    from weldemu.inspect.report import check_lines, format_text, to_dict
 
     if not args.log.is_file():
         raise UserError(f"LOG: no such file {args.log}")
@@ -45,10 +49,13 @@ def main(args: argparse.Namespace) -> int:
         from weldemu.inspect.plot import plot_inspection
 
         plot_inspection(ins, args.plot)
+    checks = run_checks(ins) if args.check else None
     if args.json:
-        print(json.dumps(to_dict(ins), indent=1))
+        print(json.dumps(to_dict(ins, checks), indent=1))
     else:
         print(format_text(ins))
+        if checks is not None:
+            print("\n".join(check_lines(checks)))
         if args.plot is not None:
             print(f"wrote {args.plot}")
-    return 0
+    return 1 if checks is not None and not all(c.passed for c in checks) else 0

@@ -48,6 +48,7 @@ class Inspection:
     faults: FaultReport
     robot: DHRobot
     program: Program | None
+    jobs: tuple[PassJob, ...]                          # the program's planned passes (empty without)
     setpoint_path: TcpPath | None
     feedback_path: TcpPath | None
     measured: dict[str, tuple[PassMeasurement, ...]]   # path source -> per pass
@@ -82,4 +83,4 @@ def inspect_log(path: str | Path, robot: DHRobot, program: Program | None = None
         measured[p.source] = _measure(p, passes, jobs)
         overall[p.source] = weave_figures([s for pm in measured[p.source] for s in pm.stitches])
     return Inspection(data, summarize(data), timeline, passes, fault_report(data, codec.db), robot, program,
-                      sp_path, fb_path, measured, overall)
+                      jobs, sp_path, fb_path, measured, overall)

@@ -177,6 +177,15 @@ def project_on_seam(seam: Seam, pos_mm: Array) -> Array:
     return seam.vertex_s_mm[k] + u[rows, k] * length[k]
 
 
+def seam_extent_mm(path: TcpPath, seam: Seam, t0_s: float, t1_s: float) -> tuple[float, float] | None:
+    """(min, max) seam arc length (mm) of the path between t0 and t1: the stretch of seam it covered."""
+    p = path.pos_mm[path.window(t0_s, t1_s)]
+    if len(p) == 0:
+        return None
+    s = project_on_seam(seam, p)
+    return float(s.min()), float(s.max())
+
+
 def seam_reference(seam: Seam, pos_mm: Array, tool_z: Array) -> Reference:
     """Carrier coordinates relative to the program's seam (nearest-point projection)."""
     s = project_on_seam(seam, pos_mm)

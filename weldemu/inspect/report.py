@@ -10,6 +10,7 @@ import math
 from typing import Any
 
 from weldemu.inspect.analysis import Inspection, PassMeasurement
+from weldemu.inspect.checks import Check
 from weldemu.inspect.compare import Comparison, compare_pass
 from weldemu.inspect.path import WeaveFigures
 
@@ -47,9 +48,13 @@ def _pass_dict(ins: Inspection, pm: PassMeasurement) -> dict[str, Any]:
     }
 
 
-def to_dict(ins: Inspection) -> dict[str, Any]:
-    """Everything the text report shows, as plain JSON types."""
+def to_dict(ins: Inspection, checks: tuple[Check, ...] | None = None) -> dict[str, Any]:
+    """Everything the text report shows, as plain JSON types; with ``checks``, the verdicts too."""
     bus = ins.bus
+    verdicts = {} if checks is None else {
+        "passed": all(c.passed for c in checks),
+        "checks": [{"name": c.name, "unit": c.unit, "measured": c.measured, "expected": c.expected,
+                    "tolerance": c.tolerance, "passed": c.passed} for c in checks]}
     return {
         "log": str(ins.data.path),
         "robot": ins.robot.name,
@@ -80,6 +85,7 @@ def to_dict(ins: Inspection) -> dict[str, Any]:
         "weave": {source: {"overall": _figures_dict(ins.overall[source]),
                            "passes": [_pass_dict(ins, pm) for pm in per_pass]}
                   for source, per_pass in ins.measured.items()},
+        **verdicts,
     }
 
 
@@ -175,6 +181,14 @@ def _path_lines(ins: Inspection) -> list[str]:
     if not ins.measured:
         lines.append("TCP path: no JointSetpoints or complete drive feedback in the log")
     return lines
+
+
+def check_lines(checks: tuple[Check, ...]) -> list[str]:
+    """The verdict line, then one line per failed check with measured against expected."""
+    failed = [c for c in checks if not c.passed]
+    lines = [f"checks: {len(checks) - len(failed)} of {len(checks)} passed" + (f", {len(failed)} FAILED" if failed
+                                                                           else "")]
+    return lines + [f"  FAIL {c.line()}" for c in failed]
 
 
 def format_text(ins: Inspection) -> str:
