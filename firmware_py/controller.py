@@ -624,6 +624,7 @@ class Controller:
             "timing": timing_section(self.lateness, self.clock),
             "arc_on_s": round(seq.arc_on_s, 6),
             "stitches": seq.stitches_done,
+            "restarts": seq.arc_restarts,
             "passes": seq.passes_done,
             "max_following_error_rad": self.counters.max_following_error_rad,
             "rejected_frames": dict(self.counters.rejected),

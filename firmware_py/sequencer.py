@@ -55,6 +55,7 @@ class CellState(enum.Enum):
 # its class costs 60-100 ns in CPython 3.11, a global 10 ns.
 _DONE, _FAULT = CellState.DONE, CellState.FAULT
 _STITCH_WELD, _STITCH_CRATER, _STITCH_FAULT = StitchState.WELD, StitchState.CRATER, StitchState.FAULT
+_STITCH_ARC_LOST = (StitchState.ARC_LOST_STOP, StitchState.RESTART_BACKUP)
 _MODE_ARC_ON, _MODE_CRATER = ArcMode.ARC_ON, ArcMode.CRATER
 
 
@@ -97,6 +98,7 @@ class CellSequencer:
         self.out = CellOutputs()
         self.pass_index = 0
         self.stitches_done = 0
+        self.arc_restarts = 0               # arc losses in WELD answered by a restart
         self.passes_done = 0
         self.arc_on_ticks = 0
         self.stitch_state: StitchState | None = None
@@ -269,8 +271,11 @@ class CellSequencer:
         self._operator_hold(runtime.sequencer, cmd, inputs.feed_hold)
         self.stitch_state = cmd.state
         after = runtime.sequencer.state
-        if before is _STITCH_WELD and after is _STITCH_CRATER:     # a stitch ends in its crater
-            self.stitches_done += 1
+        if before is _STITCH_WELD and after is not _STITCH_WELD:
+            if after is _STITCH_CRATER:                              # a stitch ends in its crater
+                self.stitches_done += 1
+            elif after in _STITCH_ARC_LOST:                          # arc lost, restart policy
+                self.arc_restarts += 1
         out = self.out
         out.arc_mode = cmd.mode
         out.current_a, out.voltage_v, out.wire_feed_m_min = cmd.current_a, cmd.voltage_v, cmd.wire_feed_m_min

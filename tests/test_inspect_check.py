@@ -83,6 +83,10 @@ def captures(tmp_path_factory) -> dict[str, Path]:
                                  "--inject", "wps:arc_loss=2")}
 
 
+def _report(log: Path) -> dict:
+    return json.loads(log.with_suffix(".json").read_text())
+
+
 def _inspect(capsys, *argv: str) -> tuple[int, str]:
     capsys.readouterr()
     code = cli_main(["inspect", *map(str, argv)])
@@ -163,3 +167,37 @@ def test_garbage_log_is_one_line_naming_file_and_line(tmp_path, capsys, suffix, 
     assert cli_main(["inspect", str(bad), "--check"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and str(bad) in err and where in err
+
+
+def test_arc_loss_restart_is_one_stitch_as_in_the_run_report(captures, capsys):
+    """stitch_ramp_down: 380 mm seam, 50 mm stitches every 100 mm: 4 stitches; the arc lost 2 s into the first."""
+    code, doc = _verdicts(capsys, captures["arc_loss"], "--program", REPO / "examples" / "stitch_ramp_down.toml")
+    report = _report(captures["arc_loss"])
+    planned = int((380 - 50) // 100) + 1
+    assert len(doc["stitches"]) == report["stitches"] == planned
+    assert doc["restarts"] == report["restarts"] == 1
+    first = doc["stitches"][0]
+    assert first["restarts"] == 1 and [r["end"] for r in first["runs"]] == ["arc lost", "commanded off"]
+    (emcy,) = report["emcy"]
+    assert emcy["code"] == "ARC_LOST" and first["runs"][0]["arc_out_s"] == pytest.approx(emcy["t_s"], abs=1e-6)
+    assert first["runs"][0]["arc_out_s"] - first["runs"][0]["arc_established_s"] == pytest.approx(2.0, abs=2e-3)
+    assert [s["end"] for s in doc["stitches"]] == ["commanded off"] * planned
+    failed = _failed(doc)
+    assert failed["arc-loss restarts"]["measured"] == 1
+    # the restarted stitch still covers its whole span (the restart backs up, it does not shorten it)
+    assert "pass 1 stitch 1 length" not in failed and "pass 1 stitches" not in failed
+
+
+def test_dropped_drive_stitch_ends_by_fault(captures, capsys):
+    code, doc = _verdicts(capsys, captures["drop"])
+    report = _report(captures["drop"])
+    assert report["result"] == "aborted" and report["stitches"] == 0 and report["restarts"] == 0
+    assert [s["end"] for s in doc["stitches"]] == ["fault"]
+    assert _failed(doc)["stitch 1 end"]["measured"] == "fault"
+
+
+def test_clean_stitches_as_in_the_run_report(captures, capsys):
+    code, doc = _verdicts(capsys, captures["clean"])
+    report = _report(captures["clean"])
+    assert len(doc["stitches"]) == report["stitches"] == 2 and doc["restarts"] == report["restarts"] == 0
+    assert all(s["end"] == "commanded off" and s["runs"][0]["end"] == "commanded off" for s in doc["stitches"])

@@ -206,6 +206,7 @@ def test_arc_loss_restarts_with_overlap(tmp_path):
     run = run_program(tmp_path, write_program(tmp_path, extra, length_mm=20.0), "--inject", "wps:arc_loss@2.0s")
     assert run.exit_code == 0 and run.report["result"] == "ok"
     assert run.report["stitches"] == 1          # one stitch, welded in two goes
+    assert run.report["restarts"] == 1
     lost = next(t for t, s in run.of("WpsStatus") if s["Wps_Fault"] == 2)
     t, tcp = run.tcp_mm()
     at_loss = tcp[np.searchsorted(t, lost)]

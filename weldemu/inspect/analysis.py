@@ -60,7 +60,8 @@ def _measure(path: TcpPath, passes: tuple[Pass, ...], jobs: tuple[PassJob, ...])
     for k, found in enumerate(passes):
         job = jobs[k] if k < len(jobs) else None
         seam = job.seam if job is not None else None
-        stitches = tuple(m for m in (measure_stitch(path, s, seam) for s in found.stitches) if m is not None)
+        stitches = tuple(m for m in (measure_stitch(path, s.number, run, seam) for s in found.stitches
+                                     for run in s.runs) if m is not None)
         out.append(PassMeasurement(found.number, job, stitches, weave_figures(list(stitches))))
     return tuple(out)
 

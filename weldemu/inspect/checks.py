@@ -2,8 +2,8 @@
 
 Bus and arc checks need only the log: no lost or late drive answers, no
 missing SYNC, every counter +1 per frame, nothing rejected, no error frame,
-no EMCY, no drive FAULT, no node fallen silent, every stitch ended as
-commanded. With the program the measured figures are set against it: the
+no EMCY, no drive FAULT, no node fallen silent, no arc-loss restart, every
+stitch ended as commanded. With the program the measured figures are set against it: the
 number of passes and stitches, each stitch's length and crater time, and
 per pass the travel speed, centre offsets and weave figures of
 :func:`weldemu.inspect.compare.compare_pass`, each within a tolerance below.
@@ -93,6 +93,7 @@ def bus_checks(ins: Inspection) -> list[Check]:
                _none("EMCY frames", sum(1 for e in faults.emcy if e.code != 0)),
                _none("drive FAULT edges", sum(1 for e in faults.status_edges if e.bit == "FAULT" and e.set)),
                _none("nodes fallen silent", sum(1 for h in faults.heartbeats if h.silent_from_s is not None))]
+    checks.append(_none("arc-loss restarts", sum(s.restarts for s in ins.timeline.stitches)))
     checks += [Check(f"stitch {s.number} end", "", s.end.value, StitchEnd.COMMANDED.value, None,
                      s.end is StitchEnd.COMMANDED) for s in ins.timeline.stitches]
     return checks

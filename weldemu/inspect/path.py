@@ -54,7 +54,7 @@ from firmware_py.kinematics import DHRobot
 from firmware_py.pattern.seam import Seam
 from weldemu.inspect.frames import LogData
 from weldemu.inspect.summary import match_answers
-from weldemu.inspect.timeline import Stitch
+from weldemu.inspect.timeline import ArcRun
 
 Array = NDArray[np.float64]
 
@@ -288,7 +288,7 @@ def measure_cycles(t_s: Array, lateral_mm: Array) -> WeaveCycles:
 
 @dataclass(frozen=True)
 class StitchMeasurement:
-    stitch: int                    # Stitch.number
+    stitch: int                    # Stitch.number (one measurement per arc run: restarts add more)
     start_s: float
     duration_s: float
     weld_length_mm: float          # carrier arc length covered in the weld interval
@@ -302,9 +302,10 @@ class StitchMeasurement:
     lateral_mm: Array
 
 
-def measure_stitch(path: TcpPath, stitch: Stitch, seam: Seam | None = None) -> StitchMeasurement | None:
-    """Weave and travel of one stitch's weld interval (None if the path has too few samples there)."""
-    sl = path.window(stitch.arc_established_s, stitch.weld_end_s)
+def measure_stitch(path: TcpPath, stitch: int, run: ArcRun, seam: Seam | None = None) -> StitchMeasurement | None:
+    """Weave and travel of the weld interval of one arc run of stitch number ``stitch``
+    (None if the path has too few samples there)."""
+    sl = path.window(run.arc_established_s, run.weld_end_s)
     t, p, a = path.t_s[sl], path.pos_mm[sl], path.tool_z[sl]
     if len(t) < MIN_SAMPLES:
         return None
@@ -320,7 +321,7 @@ def measure_stitch(path: TcpPath, stitch: Stitch, seam: Seam | None = None) -> S
     speed = float(np.polyfit(t - t[0], ref.s_mm, 1)[0]) if t[-1] > t[0] else None
     on_seam = seam is not None
     return StitchMeasurement(
-        stitch.number, float(t[0]), float(t[-1] - t[0]), float(ref.s_mm[-1] - ref.s_mm[0]),
+        stitch, float(t[0]), float(t[-1] - t[0]), float(ref.s_mm[-1] - ref.s_mm[0]),
         float(ref.s_mm[0]) if on_seam else None, float(ref.s_mm[-1]) if on_seam else None, speed, cycles,
         _centre(t, ref.groove_y_mm, cycles) if on_seam else None,
         _centre(t, ref.groove_z_mm, cycles) if on_seam else None, t, ref.lateral_mm)

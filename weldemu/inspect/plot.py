@@ -18,6 +18,7 @@ import numpy as np
 
 from weldemu.errors import UserError
 from weldemu.inspect.analysis import Inspection
+from weldemu.inspect.timeline import ArcRun
 
 ARC_COLOUR = "tab:red"
 AIR_COLOUR = "0.6"
@@ -32,9 +33,13 @@ def _step(n: int) -> int:
     return max(1, n // MAX_PLOT_POINTS)
 
 
+def _arc_runs(ins: Inspection) -> list[ArcRun]:
+    return [run for s in ins.timeline.stitches for run in s.runs]
+
+
 def _arc_mask(ins: Inspection, t_s: np.ndarray) -> np.ndarray:
     mask = np.zeros(len(t_s), dtype=bool)
-    for s in ins.timeline.stitches:
+    for s in _arc_runs(ins):
         end = s.arc_out_s if s.arc_out_s is not None else s.weld_end_s
         mask |= (t_s >= s.arc_established_s) & (t_s <= end)
     return mask
@@ -51,7 +56,7 @@ def _zoom_to(ax, points_mm: np.ndarray) -> None:
 
 
 def _shade_arc(ax, ins: Inspection) -> None:
-    for k, s in enumerate(ins.timeline.stitches):
+    for k, s in enumerate(_arc_runs(ins)):
         end = s.arc_out_s if s.arc_out_s is not None else s.weld_end_s
         ax.axvspan(s.arc_established_s, end, color=ARC_COLOUR, alpha=0.12, lw=0,
                    label="arc established" if k == 0 else None)

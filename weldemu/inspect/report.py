@@ -13,6 +13,7 @@ from weldemu.inspect.analysis import Inspection, PassMeasurement
 from weldemu.inspect.checks import Check
 from weldemu.inspect.compare import Comparison, compare_pass
 from weldemu.inspect.path import WeaveFigures
+from weldemu.inspect.timeline import ArcRun, Stitch
 
 MAX_EVENTS_SHOWN = 60
 MAX_ROWS_SHOWN = 20
@@ -48,6 +49,19 @@ def _pass_dict(ins: Inspection, pm: PassMeasurement) -> dict[str, Any]:
     }
 
 
+def _run_dict(run: ArcRun) -> dict[str, Any]:
+    return {**dataclasses.asdict(run), "end": run.end.value}
+
+
+def _stitch_dict(stitch: Stitch) -> dict[str, Any]:
+    """The stitch as its last run ends it, with its first run's start and every run."""
+    return {"number": stitch.number, "command_on_s": stitch.command_on_s,
+            "arc_established_s": stitch.arc_established_s, "crater_s": stitch.crater_s,
+            "command_off_s": stitch.command_off_s, "arc_out_s": stitch.arc_out_s, "end": stitch.end.value,
+            "weld_end_s": stitch.weld_end_s, "weld_duration_s": stitch.weld_duration_s,
+            "restarts": stitch.restarts, "runs": [_run_dict(r) for r in stitch.runs]}
+
+
 def to_dict(ins: Inspection, checks: tuple[Check, ...] | None = None) -> dict[str, Any]:
     """Everything the text report shows, as plain JSON types; with ``checks``, the verdicts too."""
     bus = ins.bus
@@ -73,7 +87,8 @@ def to_dict(ins: Inspection, checks: tuple[Check, ...] | None = None) -> dict[st
         "late_total": bus.late_total,
         "counters": [dataclasses.asdict(c) for c in bus.counters],
         "arc_events": [dataclasses.asdict(e) for e in ins.timeline.events],
-        "stitches": [{**dataclasses.asdict(s), "end": s.end.value} for s in ins.timeline.stitches],
+        "stitches": [_stitch_dict(s) for s in ins.timeline.stitches],
+        "restarts": sum(s.restarts for s in ins.timeline.stitches),
         "failed_ignitions_s": list(ins.timeline.failed_ignitions),
         "arc_on_s": ins.timeline.arc_on_s,
         "passes": [{"pass": p.number, "stitches": [s.number for s in p.stitches], "start_s": p.start_s,
@@ -128,11 +143,14 @@ def _arc_lines(ins: Inspection) -> list[str]:
         lines.append(f"  ... {len(tl.events) - len(shown)} more (--json lists all)")
     if tl.failed_ignitions:
         lines.append("failed ignition attempts at: " + ", ".join(f"{t:.3f} s" for t in tl.failed_ignitions))
-    lines.append(f"stitches found: {len(tl.stitches)}")
+    restarts = sum(s.restarts for s in tl.stitches)
+    lines.append(f"stitches found: {len(tl.stitches)}, arc-loss restarts {restarts}")
     for s in tl.stitches[:MAX_ROWS_SHOWN]:
         lines.append(f"  stitch {s.number}: ARC_ON {s.command_on_s:.3f} s, arc {s.arc_established_s:.3f} s, "
                      f"crater {_f(s.crater_s)} s, off {_f(s.command_off_s)} s, arc out {_f(s.arc_out_s)} s, "
-                     f"weld {s.weld_duration_s:.3f} s, {s.end.value}")
+                     f"weld {s.weld_duration_s:.3f} s, {s.end.value}"
+                     + "".join(f"; arc lost {_f(r.arc_out_s)} s, restarted {r2.arc_established_s:.3f} s"
+                               for r, r2 in zip(s.runs, s.runs[1:])))
     lines.append(f"passes found: {len(ins.passes)}")
     for p in ins.passes:
         lines.append(f"  pass {p.number}: stitches {', '.join(str(s.number) for s in p.stitches)} "

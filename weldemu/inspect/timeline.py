@@ -4,13 +4,24 @@ Rules (docs/inspect.md):
 - *Events*: every change of ``ArcCmd_Mode`` and every change of
   (``Wps_State``, ``Wps_Fault``, ``Wps_ArcEstablished``), with the time of
   the first frame that shows it (the first frame of each is an event too).
-- *Stitch*: a maximal run of ArcCommand frames with mode ARC_ON or CRATER
+- *Arc run*: a maximal run of ArcCommand frames with mode ARC_ON or CRATER
   (the arc commanded on) during which the power source reports
   ``Wps_ArcEstablished`` = 1. Its *weld interval* (travel at weld speed) is
   from the first arc-established report to the first of: CRATER commanded,
   the command leaving ARC_ON/CRATER, the arc reported out. A run without an
-  established arc is a failed ignition attempt. A stitch whose arc goes out
-  while the command is still ARC_ON ended by ARC_LOST.
+  established arc is a failed ignition attempt. Its end, in file order (the
+  emulated logs stamp a tick's frames with one time): *commanded off* when
+  CRATER was commanded before the arc went out; *arc lost* when the arc went
+  out while ARC_ON was still commanded and the source reports no fault other
+  than ARC_LOST; *fault* when the command left ARC_ON for OFF before the arc
+  went out (the controller aborted) or the source reports another fault;
+  *log end* when the arc still burns at the end of the capture.
+- *Stitch*: an arc run and the runs that restart it: a run ending *arc
+  lost* followed by another run is an arc-loss restart of the same stitch
+  (the controller backs up by the overlap and re-ignites). The stitch ends
+  as its last run; ``restarts`` counts the runs after the first. The run
+  report counts the same stitches (those that reach their crater) and
+  restarts.
 - *Pass*: consecutive stitches belong to one pass unless, between them, the
   TCP leaves the straight chord from the end of one to the start of the
   next by more than ``PASS_BREAK_MM`` (the depart lift, a joint-space move
@@ -36,8 +47,9 @@ PASS_GAP_S = 10.0
 class StitchEnd(enum.Enum):
     """How a stitch's arc ended."""
 
-    COMMANDED = "commanded off"       # CRATER/OFF then arc out
+    COMMANDED = "commanded off"       # CRATER commanded, then arc out
     ARC_LOST = "arc lost"             # arc out while ARC_ON was still commanded
+    FAULT = "fault"                   # OFF commanded without a crater, or a power source fault
     LOG_END = "log end"               # still burning when the capture stopped
 
 
@@ -56,8 +68,9 @@ class ArcEvent:
 
 
 @dataclass(frozen=True)
-class Stitch:
-    number: int                 # 1-based in the log
+class ArcRun:
+    """One arc-on run of ArcCommand frames with an established arc (module rules)."""
+
     command_on_s: float         # first ARC_ON/CRATER frame of the run
     arc_established_s: float
     crater_s: float | None
@@ -69,6 +82,50 @@ class Stitch:
     @property
     def weld_duration_s(self) -> float:
         return self.weld_end_s - self.arc_established_s
+
+
+@dataclass(frozen=True)
+class Stitch:
+    """A weld stitch: its first arc run and the arc-loss restarts after it."""
+
+    number: int                 # 1-based in the log
+    runs: tuple[ArcRun, ...]
+
+    @property
+    def restarts(self) -> int:
+        return len(self.runs) - 1
+
+    @property
+    def command_on_s(self) -> float:
+        return self.runs[0].command_on_s
+
+    @property
+    def arc_established_s(self) -> float:
+        return self.runs[0].arc_established_s
+
+    @property
+    def crater_s(self) -> float | None:
+        return self.runs[-1].crater_s
+
+    @property
+    def command_off_s(self) -> float | None:
+        return self.runs[-1].command_off_s
+
+    @property
+    def arc_out_s(self) -> float | None:
+        return self.runs[-1].arc_out_s
+
+    @property
+    def end(self) -> StitchEnd:
+        return self.runs[-1].end
+
+    @property
+    def weld_end_s(self) -> float:
+        return self.runs[-1].weld_end_s
+
+    @property
+    def weld_duration_s(self) -> float:
+        return sum(r.weld_duration_s for r in self.runs)
 
 
 @dataclass(frozen=True)
@@ -127,42 +184,70 @@ def _runs(on: np.ndarray) -> list[tuple[int, int]]:
     return list(zip(np.flatnonzero(edges == 1).tolist(), np.flatnonzero(edges == -1).tolist()))
 
 
-def _first_at_or_after(t: np.ndarray, mask: np.ndarray, t0: float, t1: float) -> float | None:
-    hit = np.flatnonzero(mask & (t >= t0) & (t < t1))
-    return float(t[hit[0]]) if hit.size else None
+def _first_row(mask: np.ndarray) -> int | None:
+    hit = np.flatnonzero(mask)
+    return int(hit[0]) if hit.size else None
+
+
+def _run_end(crater_index: float, off_index: float, out_index: float, fault_at_out: int) -> StitchEnd:
+    """How a run ended, from file positions of its first CRATER, the frame ending it, and arc out."""
+    if out_index == np.inf:
+        return StitchEnd.LOG_END
+    if crater_index < out_index:
+        return StitchEnd.COMMANDED
+    if out_index < off_index and fault_at_out in (WpsFault.NONE, WpsFault.ARC_LOST):
+        return StitchEnd.ARC_LOST
+    return StitchEnd.FAULT
+
+
+def _arc_runs(data: LogData) -> tuple[list[ArcRun], list[float]]:
+    """Arc runs and the command-on times of failed ignition attempts (module rules)."""
+    arc, wps = data.table("ArcCommand"), data.table("WpsStatus")
+    runs: list[ArcRun] = []
+    failed: list[float] = []
+    if not len(arc["t_s"]):
+        return runs, failed
+    t_arc, i_arc, mode = arc["t_s"], arc["index"], arc["ArcCmd_Mode"].astype(int)
+    t_w, i_w = wps["t_s"], wps["index"]
+    est = wps["Wps_ArcEstablished"].astype(bool) if len(t_w) else np.zeros(0, dtype=bool)
+    fault = wps["Wps_Fault"].astype(int) if len(t_w) else np.zeros(0, dtype=int)
+    for first, stop in _runs((mode == ArcMode.ARC_ON) | (mode == ArcMode.CRATER)):
+        on_s = float(t_arc[first])
+        off_s = float(t_arc[stop]) if stop < len(t_arc) else None
+        off_index = float(i_arc[stop]) if stop < len(t_arc) else np.inf
+        row_est = _first_row(est & (i_w > i_arc[first]) & (i_w < off_index))
+        if row_est is None:
+            failed.append(on_s)
+            continue
+        crater_rows = np.flatnonzero(mode[first:stop] == ArcMode.CRATER)
+        crater_s = float(t_arc[first + crater_rows[0]]) if crater_rows.size else None
+        crater_index = float(i_arc[first + crater_rows[0]]) if crater_rows.size else np.inf
+        row_out = _first_row(~est & (i_w > i_w[row_est]))
+        out_s = float(t_w[row_out]) if row_out is not None else None
+        out_index = float(i_w[row_out]) if row_out is not None else np.inf
+        end = _run_end(crater_index, off_index, out_index, int(fault[row_out]) if row_out is not None else 0)
+        ends = [x for x in (crater_s, off_s, out_s) if x is not None]
+        runs.append(ArcRun(on_s, float(t_w[row_est]), crater_s, off_s, out_s, end,
+                           min(ends) if ends else data.last_t_s))
+    return runs, failed
+
+
+def group_restarts(runs: list[ArcRun]) -> tuple[Stitch, ...]:
+    """Stitches of consecutive runs: a run after one that ended by arc loss restarts that stitch."""
+    groups: list[list[ArcRun]] = []
+    for run in runs:
+        if groups and groups[-1][-1].end is StitchEnd.ARC_LOST:
+            groups[-1].append(run)
+        else:
+            groups.append([run])
+    return tuple(Stitch(k + 1, tuple(g)) for k, g in enumerate(groups))
 
 
 def arc_timeline(data: LogData) -> ArcTimeline:
     """Events, stitches and failed ignitions of a decoded log (module rules)."""
-    arc, wps = data.table("ArcCommand"), data.table("WpsStatus")
-    stitches: list[Stitch] = []
-    failed: list[float] = []
-    if len(arc["t_s"]):
-        t_arc, mode = arc["t_s"], arc["ArcCmd_Mode"].astype(int)
-        t_w = wps["t_s"]
-        est = wps["Wps_ArcEstablished"].astype(bool) if len(t_w) else np.zeros(0, dtype=bool)
-        for first, stop in _runs((mode == ArcMode.ARC_ON) | (mode == ArcMode.CRATER)):
-            on_s = float(t_arc[first])
-            off_s = float(t_arc[stop]) if stop < len(t_arc) else None
-            run_end = off_s if off_s is not None else np.inf
-            t_est = _first_at_or_after(t_w, est, on_s, run_end)
-            if t_est is None:
-                failed.append(on_s)
-                continue
-            crater_rows = np.flatnonzero(mode[first:stop] == ArcMode.CRATER)
-            crater_s = float(t_arc[first + crater_rows[0]]) if crater_rows.size else None
-            out_s = _first_at_or_after(t_w, ~est, t_est, np.inf)
-            if out_s is None:
-                end = StitchEnd.LOG_END
-            elif out_s < min(run_end, crater_s if crater_s is not None else np.inf):
-                end = StitchEnd.ARC_LOST
-            else:
-                end = StitchEnd.COMMANDED
-            ends = [x for x in (crater_s, off_s, out_s) if x is not None]
-            weld_end = min(ends) if ends else data.last_t_s
-            stitches.append(Stitch(len(stitches) + 1, on_s, t_est, crater_s, off_s, out_s, end, weld_end))
-    arc_on = _established_time(wps, data.last_t_s)
-    return ArcTimeline(tuple(_events(data)), tuple(stitches), tuple(failed), arc_on)
+    runs, failed = _arc_runs(data)
+    arc_on = _established_time(data.table("WpsStatus"), data.last_t_s)
+    return ArcTimeline(tuple(_events(data)), group_restarts(runs), tuple(failed), arc_on)
 
 
 def _established_time(wps: dict[str, np.ndarray], last_t_s: float) -> float:
