@@ -8,11 +8,18 @@ Expectations from the program (docs/pattern.md conventions):
 - Cycle period: 1/f (or pitch/v in distance mode) plus every dwell of the
   cycle (left + right + 2·centre + custom stays), each a whole number of
   ticks (``floor(d/dt + 0.5)``); trapezoid plateaus lie inside 1/f.
-- Dwells: ``dwell_left_s``, ``dwell_right_s`` rounded to ticks (0 without).
+- Dwells at the +W (left) and −W (right) extremes: ``dwell_left_s``,
+  ``dwell_right_s`` rounded to ticks (0 without); L-type: the wall end's
+  dwell on the wall's side; custom: the ``stay_s`` of the point at that
+  extreme (not compared when two points share it: a plateau).
 - Travel speed: the pass's ``travel_speed_mm_s``; with ``robot_stop`` dwells
   the carrier stands during them, so the mean is v·(period − dwells)/period.
-- Centre in the groove frame: (bead y + weave bias, bead z). The bias is
-  along W; it is added to y, exact when the work angle is 0.
+- Centre in the groove frame: (bead y + weave bias, bead z), plus for the
+  polygonal weaves whose extremes are vertices (custom, L-type with legs
+  from the tool) the mid-range of the vertices: W to y, −N to z (N points
+  along the torch). The L-type's root, wall end and floor end are not
+  centred on the seam (docs/pattern.md). Exact when the work angle is 0;
+  L-type with given leg vectors: the centre is not compared.
 """
 from __future__ import annotations
 
@@ -47,10 +54,60 @@ def _ticks_s(duration_s: float, tick_s: float) -> float:
 def expected_amplitude_mm(weave: WeaveParams) -> float | None:
     if weave.pattern in AMPLITUDE_PATTERNS:
         return weave.amplitude_mm * math.cos(math.radians(weave.tilt_deg)) * math.cos(math.radians(weave.travel_angle_deg))
-    if weave.pattern == "custom" and weave.points:
-        lateral = [p.lateral_mm for p in weave.points]
+    vertices = shape_vertices_wtn_mm(weave)
+    if vertices is not None:
+        lateral = [v[0] for v in vertices]
         return 0.5 * (max(lateral) - min(lateral))
     return None
+
+
+def shape_vertices_wtn_mm(weave: WeaveParams) -> list[tuple[float, float, float]] | None:
+    """Vertices (W, T, N mm) of a custom or tool-derived L-type weave; None for the others.
+
+    The L-type legs as docs/pattern.md: V_wall = s·sin(θ/2)·W − cos(θ/2)·N,
+    V_floor = −s·sin(θ/2)·W − cos(θ/2)·N, the root moved by l_wall_bias_mm along V_wall.
+    """
+    if weave.pattern == "custom" and weave.points:
+        return [(p.lateral_mm, p.longitudinal_mm, p.normal_mm) for p in weave.points]
+    if weave.pattern == "l_type" and weave.l_wall_vector is None:
+        half = math.radians(weave.l_angle_deg) / 2.0
+        side = 1.0 if weave.l_wall_side == "left" else -1.0
+        wall = (side * math.sin(half), 0.0, -math.cos(half))
+        floor = (-side * math.sin(half), 0.0, -math.cos(half))
+        root = tuple(weave.l_wall_bias_mm * w for w in wall)
+        return [root, tuple(r + weave.wall_leg_mm * w for r, w in zip(root, wall)),
+                tuple(r + weave.floor_leg_mm * f for r, f in zip(root, floor))]
+    return None
+
+
+def _mid_range(values: list[float]) -> float:
+    return 0.5 * (max(values) + min(values))
+
+
+def expected_centre_offset_mm(weave: WeaveParams) -> tuple[float, float] | None:
+    """(y, z) of the weave's mid-range in the groove frame, relative to the bead (None: not known)."""
+    if not weave.enabled:
+        return 0.0, 0.0
+    if weave.pattern == "l_type" and weave.l_wall_vector is not None:
+        return None
+    vertices = shape_vertices_wtn_mm(weave)
+    if vertices is None:
+        return weave.bias_mm, 0.0
+    return (weave.bias_mm + _mid_range([v[0] for v in vertices]), -_mid_range([v[2] for v in vertices]))
+
+
+def expected_dwells_s(weave: WeaveParams, tick_s: float) -> tuple[float | None, float | None]:
+    """Dwell (s) at the +W and at the −W extreme of the lateral signal."""
+    if weave.pattern == "custom":
+        def stay_at(extreme: float) -> float | None:
+            at = [p for p in weave.points if p.lateral_mm == extreme]
+            return _ticks_s(at[0].stay_s, tick_s) if len(at) == 1 else None
+        lateral = [p.lateral_mm for p in weave.points]
+        return stay_at(max(lateral)), stay_at(min(lateral))
+    left, right = _ticks_s(weave.dwell_left_s, tick_s), _ticks_s(weave.dwell_right_s, tick_s)
+    if weave.pattern == "l_type" and weave.l_wall_side != "left":   # the wall end (dwell_left_s) is at −W
+        return right, left
+    return left, right
 
 
 def _dwell_total_s(weave: WeaveParams, tick_s: float) -> float:
@@ -78,14 +135,17 @@ def compare_pass(job: PassJob, figures: WeaveFigures, tick_s: float) -> tuple[Co
     """Expected against measured figures of one pass."""
     weave, v = job.settings.weave, job.settings.travel_speed_mm_s
     bead = job.settings.bead
+    centre = expected_centre_offset_mm(weave)
     rows = [Comparison("travel speed", "mm/s", expected_speed_mm_s(weave, v, tick_s), figures.travel_speed_mm_s),
-            Comparison("centre y (groove, left)", "mm", bead.y_mm + (weave.bias_mm if weave.enabled else 0.0),
+            Comparison("centre y (groove, left)", "mm", bead.y_mm + centre[0] if centre else None,
                        figures.centre_y_mm),
-            Comparison("centre z (groove, up)", "mm", bead.z_mm, figures.centre_z_mm)]
+            Comparison("centre z (groove, up)", "mm", bead.z_mm + centre[1] if centre else None,
+                       figures.centre_z_mm)]
     if weave.enabled:
         period = expected_period_s(weave, v, tick_s)
+        dwell_left, dwell_right = expected_dwells_s(weave, tick_s)
         rows += [Comparison("weave amplitude", "mm", expected_amplitude_mm(weave), figures.amplitude_mm),
                  Comparison("weave cycle frequency", "Hz", 1.0 / period if period else None, figures.frequency_hz),
-                 Comparison("dwell left", "s", _ticks_s(weave.dwell_left_s, tick_s), figures.dwell_left_s),
-                 Comparison("dwell right", "s", _ticks_s(weave.dwell_right_s, tick_s), figures.dwell_right_s)]
+                 Comparison("dwell left", "s", dwell_left, figures.dwell_left_s),
+                 Comparison("dwell right", "s", dwell_right, figures.dwell_right_s)]
     return tuple(rows)

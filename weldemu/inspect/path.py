@@ -36,7 +36,7 @@ Weave, per cycle (``measure_cycles``)
 - Dwell at the left (max, +W) and right (min) extreme: t(δ) is the time the
   signal stays within δ of the extreme (interpolated band edges). A dwell D
   followed and preceded by smooth (parabolic) turns gives t(δ) = D + k·√δ,
-  so D = 2·t(δ) − t(4δ) removes the turn-around time. δ = 1 % of the
+  so D = 2·t(δ) − t(4δ) removes the turn-around time. δ = 0.25 % of the
   cycle's amplitude, at least ``DWELL_BAND_MIN_MM``.
 - Travel speed = least-squares slope of the arc length s (along T) against
   time over the weld interval.
@@ -61,7 +61,7 @@ Array = NDArray[np.float64]
 M_TO_MM = 1000.0
 MIN_WEAVE_MM = 0.05           # half range below this: no weave
 HYSTERESIS = 0.25             # of the half range, for the centre crossings
-DWELL_BAND = 0.01             # δ as a fraction of the cycle amplitude
+DWELL_BAND = 0.0025           # δ as a fraction of the cycle amplitude: 4δ within the shortest corner blends
 DWELL_BAND_MIN_MM = 0.005     # above the FK noise of 1 µrad joint quantisation
 MIN_SAMPLES = 10
 
