@@ -48,6 +48,7 @@ class Inspection:
     faults: FaultReport
     robot: DHRobot
     program: Program | None
+    jobs: tuple[PassJob, ...]                          # the program's planned passes (empty without)
     setpoint_path: TcpPath | None
     feedback_path: TcpPath | None
     measured: dict[str, tuple[PassMeasurement, ...]]   # path source -> per pass
@@ -59,7 +60,8 @@ def _measure(path: TcpPath, passes: tuple[Pass, ...], jobs: tuple[PassJob, ...])
     for k, found in enumerate(passes):
         job = jobs[k] if k < len(jobs) else None
         seam = job.seam if job is not None else None
-        stitches = tuple(m for m in (measure_stitch(path, s, seam) for s in found.stitches) if m is not None)
+        stitches = tuple(m for m in (measure_stitch(path, s.number, run, seam) for s in found.stitches
+                                     for run in s.runs) if m is not None)
         out.append(PassMeasurement(found.number, job, stitches, weave_figures(list(stitches))))
     return tuple(out)
 
@@ -82,4 +84,4 @@ def inspect_log(path: str | Path, robot: DHRobot, program: Program | None = None
         measured[p.source] = _measure(p, passes, jobs)
         overall[p.source] = weave_figures([s for pm in measured[p.source] for s in pm.stitches])
     return Inspection(data, summarize(data), timeline, passes, fault_report(data, codec.db), robot, program,
-                      sp_path, fb_path, measured, overall)
+                      jobs, sp_path, fb_path, measured, overall)

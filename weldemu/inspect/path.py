@@ -36,7 +36,7 @@ Weave, per cycle (``measure_cycles``)
 - Dwell at the left (max, +W) and right (min) extreme: t(δ) is the time the
   signal stays within δ of the extreme (interpolated band edges). A dwell D
   followed and preceded by smooth (parabolic) turns gives t(δ) = D + k·√δ,
-  so D = 2·t(δ) − t(4δ) removes the turn-around time. δ = 1 % of the
+  so D = 2·t(δ) − t(4δ) removes the turn-around time. δ = 0.25 % of the
   cycle's amplitude, at least ``DWELL_BAND_MIN_MM``.
 - Travel speed = least-squares slope of the arc length s (along T) against
   time over the weld interval.
@@ -54,14 +54,14 @@ from firmware_py.kinematics import DHRobot
 from firmware_py.pattern.seam import Seam
 from weldemu.inspect.frames import LogData
 from weldemu.inspect.summary import match_answers
-from weldemu.inspect.timeline import Stitch
+from weldemu.inspect.timeline import ArcRun
 
 Array = NDArray[np.float64]
 
 M_TO_MM = 1000.0
 MIN_WEAVE_MM = 0.05           # half range below this: no weave
 HYSTERESIS = 0.25             # of the half range, for the centre crossings
-DWELL_BAND = 0.01             # δ as a fraction of the cycle amplitude
+DWELL_BAND = 0.0025           # δ as a fraction of the cycle amplitude: 4δ within the shortest corner blends
 DWELL_BAND_MIN_MM = 0.005     # above the FK noise of 1 µrad joint quantisation
 MIN_SAMPLES = 10
 
@@ -177,6 +177,15 @@ def project_on_seam(seam: Seam, pos_mm: Array) -> Array:
     return seam.vertex_s_mm[k] + u[rows, k] * length[k]
 
 
+def seam_extent_mm(path: TcpPath, seam: Seam, t0_s: float, t1_s: float) -> tuple[float, float] | None:
+    """(min, max) seam arc length (mm) of the path between t0 and t1: the stretch of seam it covered."""
+    p = path.pos_mm[path.window(t0_s, t1_s)]
+    if len(p) == 0:
+        return None
+    s = project_on_seam(seam, p)
+    return float(s.min()), float(s.max())
+
+
 def seam_reference(seam: Seam, pos_mm: Array, tool_z: Array) -> Reference:
     """Carrier coordinates relative to the program's seam (nearest-point projection)."""
     s = project_on_seam(seam, pos_mm)
@@ -279,7 +288,7 @@ def measure_cycles(t_s: Array, lateral_mm: Array) -> WeaveCycles:
 
 @dataclass(frozen=True)
 class StitchMeasurement:
-    stitch: int                    # Stitch.number
+    stitch: int                    # Stitch.number (one measurement per arc run: restarts add more)
     start_s: float
     duration_s: float
     weld_length_mm: float          # carrier arc length covered in the weld interval
@@ -293,9 +302,10 @@ class StitchMeasurement:
     lateral_mm: Array
 
 
-def measure_stitch(path: TcpPath, stitch: Stitch, seam: Seam | None = None) -> StitchMeasurement | None:
-    """Weave and travel of one stitch's weld interval (None if the path has too few samples there)."""
-    sl = path.window(stitch.arc_established_s, stitch.weld_end_s)
+def measure_stitch(path: TcpPath, stitch: int, run: ArcRun, seam: Seam | None = None) -> StitchMeasurement | None:
+    """Weave and travel of the weld interval of one arc run of stitch number ``stitch``
+    (None if the path has too few samples there)."""
+    sl = path.window(run.arc_established_s, run.weld_end_s)
     t, p, a = path.t_s[sl], path.pos_mm[sl], path.tool_z[sl]
     if len(t) < MIN_SAMPLES:
         return None
@@ -311,7 +321,7 @@ def measure_stitch(path: TcpPath, stitch: Stitch, seam: Seam | None = None) -> S
     speed = float(np.polyfit(t - t[0], ref.s_mm, 1)[0]) if t[-1] > t[0] else None
     on_seam = seam is not None
     return StitchMeasurement(
-        stitch.number, float(t[0]), float(t[-1] - t[0]), float(ref.s_mm[-1] - ref.s_mm[0]),
+        stitch, float(t[0]), float(t[-1] - t[0]), float(ref.s_mm[-1] - ref.s_mm[0]),
         float(ref.s_mm[0]) if on_seam else None, float(ref.s_mm[-1]) if on_seam else None, speed, cycles,
         _centre(t, ref.groove_y_mm, cycles) if on_seam else None,
         _centre(t, ref.groove_z_mm, cycles) if on_seam else None, t, ref.lateral_mm)

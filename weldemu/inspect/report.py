@@ -10,8 +10,10 @@ import math
 from typing import Any
 
 from weldemu.inspect.analysis import Inspection, PassMeasurement
+from weldemu.inspect.checks import Check
 from weldemu.inspect.compare import Comparison, compare_pass
 from weldemu.inspect.path import WeaveFigures
+from weldemu.inspect.timeline import ArcRun, Stitch
 
 MAX_EVENTS_SHOWN = 60
 MAX_ROWS_SHOWN = 20
@@ -47,9 +49,26 @@ def _pass_dict(ins: Inspection, pm: PassMeasurement) -> dict[str, Any]:
     }
 
 
-def to_dict(ins: Inspection) -> dict[str, Any]:
-    """Everything the text report shows, as plain JSON types."""
+def _run_dict(run: ArcRun) -> dict[str, Any]:
+    return {**dataclasses.asdict(run), "end": run.end.value}
+
+
+def _stitch_dict(stitch: Stitch) -> dict[str, Any]:
+    """The stitch as its last run ends it, with its first run's start and every run."""
+    return {"number": stitch.number, "command_on_s": stitch.command_on_s,
+            "arc_established_s": stitch.arc_established_s, "crater_s": stitch.crater_s,
+            "command_off_s": stitch.command_off_s, "arc_out_s": stitch.arc_out_s, "end": stitch.end.value,
+            "weld_end_s": stitch.weld_end_s, "weld_duration_s": stitch.weld_duration_s,
+            "restarts": stitch.restarts, "runs": [_run_dict(r) for r in stitch.runs]}
+
+
+def to_dict(ins: Inspection, checks: tuple[Check, ...] | None = None) -> dict[str, Any]:
+    """Everything the text report shows, as plain JSON types; with ``checks``, the verdicts too."""
     bus = ins.bus
+    verdicts = {} if checks is None else {
+        "passed": all(c.passed for c in checks),
+        "checks": [{"name": c.name, "unit": c.unit, "measured": c.measured, "expected": c.expected,
+                    "tolerance": c.tolerance, "passed": c.passed} for c in checks]}
     return {
         "log": str(ins.data.path),
         "robot": ins.robot.name,
@@ -68,7 +87,8 @@ def to_dict(ins: Inspection) -> dict[str, Any]:
         "late_total": bus.late_total,
         "counters": [dataclasses.asdict(c) for c in bus.counters],
         "arc_events": [dataclasses.asdict(e) for e in ins.timeline.events],
-        "stitches": [{**dataclasses.asdict(s), "end": s.end.value} for s in ins.timeline.stitches],
+        "stitches": [_stitch_dict(s) for s in ins.timeline.stitches],
+        "restarts": sum(s.restarts for s in ins.timeline.stitches),
         "failed_ignitions_s": list(ins.timeline.failed_ignitions),
         "arc_on_s": ins.timeline.arc_on_s,
         "passes": [{"pass": p.number, "stitches": [s.number for s in p.stitches], "start_s": p.start_s,
@@ -80,6 +100,7 @@ def to_dict(ins: Inspection) -> dict[str, Any]:
         "weave": {source: {"overall": _figures_dict(ins.overall[source]),
                            "passes": [_pass_dict(ins, pm) for pm in per_pass]}
                   for source, per_pass in ins.measured.items()},
+        **verdicts,
     }
 
 
@@ -122,11 +143,14 @@ def _arc_lines(ins: Inspection) -> list[str]:
         lines.append(f"  ... {len(tl.events) - len(shown)} more (--json lists all)")
     if tl.failed_ignitions:
         lines.append("failed ignition attempts at: " + ", ".join(f"{t:.3f} s" for t in tl.failed_ignitions))
-    lines.append(f"stitches found: {len(tl.stitches)}")
+    restarts = sum(s.restarts for s in tl.stitches)
+    lines.append(f"stitches found: {len(tl.stitches)}, arc-loss restarts {restarts}")
     for s in tl.stitches[:MAX_ROWS_SHOWN]:
         lines.append(f"  stitch {s.number}: ARC_ON {s.command_on_s:.3f} s, arc {s.arc_established_s:.3f} s, "
                      f"crater {_f(s.crater_s)} s, off {_f(s.command_off_s)} s, arc out {_f(s.arc_out_s)} s, "
-                     f"weld {s.weld_duration_s:.3f} s, {s.end.value}")
+                     f"weld {s.weld_duration_s:.3f} s, {s.end.value}"
+                     + "".join(f"; arc lost {_f(r.arc_out_s)} s, restarted {r2.arc_established_s:.3f} s"
+                               for r, r2 in zip(s.runs, s.runs[1:])))
     lines.append(f"passes found: {len(ins.passes)}")
     for p in ins.passes:
         lines.append(f"  pass {p.number}: stitches {', '.join(str(s.number) for s in p.stitches)} "
@@ -175,6 +199,14 @@ def _path_lines(ins: Inspection) -> list[str]:
     if not ins.measured:
         lines.append("TCP path: no JointSetpoints or complete drive feedback in the log")
     return lines
+
+
+def check_lines(checks: tuple[Check, ...]) -> list[str]:
+    """The verdict line, then one line per failed check with measured against expected."""
+    failed = [c for c in checks if not c.passed]
+    lines = [f"checks: {len(checks) - len(failed)} of {len(checks)} passed" + (f", {len(failed)} FAILED" if failed
+                                                                           else "")]
+    return lines + [f"  FAIL {c.line()}" for c in failed]
 
 
 def format_text(ins: Inspection) -> str:
