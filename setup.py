@@ -4,8 +4,7 @@
 * canbus/nodes/_drive_bank.c: the emulated drives' steady state in lockstep (reference:
   canbus/nodes/drive.py and servo.py, through canbus/nodes/bank.py);
 * canbus/_payload.c: the codec's receive checks and decode of the tick's frames (reference:
-  canbus.packer.PythonPayloadCodec); canbus/_payload.h is shared with the drive bank;
-* canbus/_frame.c: building and deep-copying CellFrame (reference: canbus.codec._fd_frame, _copy_frame).
+  canbus.packer.PythonPayloadCodec); canbus/_payload.h is shared with the drive bank.
 
 The cell's DBC is the checkout's dbc/weld_cell.dbc (the contract, at the top level); build_py
 copies it into the canbus package, so that wheels and installs from the sdist carry it
@@ -47,8 +46,6 @@ if sys.implementation.name == "cpython":
                                  optional=True))
     ext_modules.append(Extension("canbus._payload", sources=["canbus/_payload.c"], depends=["canbus/_payload.h"],
                                  extra_compile_args=BIT_EXACT_FLAGS, optional=True))
-    ext_modules.append(Extension("canbus._frame", sources=["canbus/_frame.c"], extra_compile_args=BIT_EXACT_FLAGS,
-                                 optional=True))
 else:
     print(f"weldemu: C cores not built for {sys.implementation.name} (they use CPython's C API); "
           "the Python paths are used", file=sys.stderr)

@@ -1,8 +1,10 @@
-"""End-to-end speed of ``weldemu run`` on the paper's 380 mm / 7 mm/s line (lockstep, virtual bus).
+"""End-to-end speed of ``weldemu run`` on the paper's 380 mm / 7 mm/s line (lockstep, in-process bus).
 
 Builds the run exactly as ``weldemu/commands/run.py`` does (pre-flight, a
-private python-can ``virtual`` bus, the six drives and the power source
-in-process in a ``LockstepRunner``, lockstep clock) and prints, from one run:
+private channel of the default in-process bus, ``weldemu-lockstep``, or the
+one ``--interface`` names, the six drives and the power source in-process in
+a ``LockstepRunner`` that the lockstep clock hands every tick to) and prints,
+from one run:
 
 * the interpreter (version, executable, compiler, libpython shared or
   static): the same code runs the loop about 1.2x faster on Debian's
@@ -12,7 +14,7 @@ in-process in a ``LockstepRunner``, lockstep clock) and prints, from one run:
   ``Controller.tick`` measures it (read → sequencer/motion/weave/IK → send);
 * lockstep speed: emulated seconds / wall seconds of ``Controller.run``;
 * wall time per tick outside the controller's compute (nodes, bus, loop);
-* the bus floor: python-can's virtual bus carrying one tick's frames with no
+* the bus floor: the run's bus carrying one tick's frames with no
   computation at all, timed after the run; and the frame floor: the same
   with every frame encoded and decoded by the codec (no state machine), the
   least any Python emulation with this bus and these frames costs;
@@ -48,6 +50,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from canbus.bus import DEFAULT_INTERFACE
 from firmware_py.clock import LockstepClock
 from firmware_py.controller import Controller
 from firmware_py.preflight import preflight
@@ -75,9 +78,11 @@ def _timed(samples: list[int], fn: Callable) -> Callable:
     return wrapper
 
 
-def _build(program, plan, log_path: str | None) -> tuple[Cell, LockstepClock, Controller]:
-    """The cell exactly as `weldemu run` builds it; a fixed channel name keeps logs comparable."""
-    cell = Cell(argparse.Namespace(interface="virtual", channel="bench-run", fd=True, bitrate=None,
+def _build(program, plan, log_path: str | None,
+           interface: str | None = None) -> tuple[Cell, LockstepClock, Controller]:
+    """The cell exactly as `weldemu run` builds it (``interface`` None: its default); a fixed channel name
+    keeps logs comparable."""
+    cell = Cell(argparse.Namespace(interface=interface, channel="bench-run", fd=True, bitrate=None,
                                    data_bitrate=None), log_path=log_path)
     clock = LockstepClock(program.motion.tick_s, gc_freeze=True)
     return cell, clock, cell.controller(plan, clock, lockstep=True)
@@ -116,7 +121,7 @@ def _recording(steps: list[list], step: Callable) -> Callable:
 
 def _replaying(steps: list[list], bus) -> Callable:
     """A ``LockstepRunner.step`` without nodes: drain ``bus``, send the next recorded step's frames
-    (the virtual bus copies them, so they can be sent again)."""
+    (the bus copies them, so they can be sent again)."""
     replay = iter(steps)
 
     def replaying_step(now_s: float) -> list:
@@ -160,8 +165,8 @@ def _machine_tail(target_us: float, samples: int = 20_000) -> tuple[float, float
             durations[int(samples * 0.999)] * 1e-3)
 
 
-def _bus_floor(ticks: int = 5000, with_codec: bool = False) -> tuple[float, float]:
-    """(median, mean) µs per tick of python-can's virtual bus carrying one lockstep tick's frames
+def _bus_floor(interface: str, ticks: int = 5000, with_codec: bool = False) -> tuple[float, float]:
+    """(median, mean) µs per tick of the python-can ``interface`` carrying one lockstep tick's frames
     and nothing else: the controller's bus sends JointSetpoints and SYNC (plus an ArcCommand every
     4th tick), the nodes' bus drains them, sends six DriveFeedback (plus a WpsStatus every 4th tick),
     and the controller's bus drains those; every drain ends with the empty receive, as in the loop.
@@ -207,8 +212,8 @@ def _bus_floor(ticks: int = 5000, with_codec: bool = False) -> tuple[float, floa
         else:
             codec.drive_feedback_fields(msg)
 
-    controller_bus = can.Bus(interface="virtual", channel="bench-bus-floor", fd=True)
-    nodes_bus = can.Bus(interface="virtual", channel="bench-bus-floor", fd=True)
+    controller_bus = can.Bus(interface=interface, channel="bench-bus-floor", fd=True)
+    nodes_bus = can.Bus(interface=interface, channel="bench-bus-floor", fd=True)
     clock = time.perf_counter_ns
     durations = []
 
@@ -254,6 +259,8 @@ def main() -> int:
     parser.add_argument("--program", default=str(DEFAULT_PROGRAM))
     parser.add_argument("--seconds", type=float, default=None, help="stop after this much emulated time")
     parser.add_argument("--log", default=None, help="record every frame (candump -L .log)")
+    parser.add_argument("--interface", default=None,
+                        help="the in-process bus (default: weldemu run's, weldemu-lockstep; or virtual)")
     parser.add_argument("--profile", default=None, help="write a cProfile of the loop to this file")
     parser.add_argument("--stages", action="store_true", help="time the loop's four stages (adds ~1 us a tick)")
     parser.add_argument("--nodes-ceiling", action="store_true",
@@ -265,16 +272,15 @@ def main() -> int:
     plan = preflight(program)
     preflight_s = time.perf_counter() - started
 
-    cell, clock, ctrl = _build(program, plan, args.log)
-    runner = ctrl.nodes
+    cell, clock, ctrl = _build(program, plan, args.log, args.interface)
     recorded: list[list] = []
     if args.nodes_ceiling:
-        runner.step = _recording(recorded, runner.step)
+        clock.hand_off = _recording(recorded, clock.hand_off)
 
     stages: dict[str, list[int]] = {name: [] for name in
                                     ("nodes step", "controller read/decode", "sequencer+IK", "encode+send")}
     if args.stages:
-        runner.step = _timed(stages["nodes step"], runner.step)
+        clock.hand_off = _timed(stages["nodes step"], clock.hand_off)
         ctrl._read_frames = _timed(stages["controller read/decode"], ctrl._read_frames)
         ctrl.sequencer.step = _timed(stages["sequencer+IK"], ctrl.sequencer.step)
         ctrl._send = _timed(stages["encode+send"], ctrl._send)
@@ -304,17 +310,18 @@ def main() -> int:
     if args.stages:
         print("per-stage median (us/tick): " + "  ".join(f"{name} {_median_us(s):.1f}" for name, s in stages.items()))
     if args.nodes_ceiling:
-        replay_cell, replay_clock, replay = _build(program, plan, None)
-        replay.nodes.step = _replaying(recorded, replay.nodes.bus)
+        replay_cell, replay_clock, replay = _build(program, plan, None, args.interface)
+        replay_clock.hand_off = _replaying(recorded, replay_cell.runner.bus)
         _run(replay_cell, replay_clock, replay, report["ticks"], None)
         replay_compute = replay.report()["tick_compute_us"]
         print(f"nodes ceiling      {report['ticks'] * replay.tick_s / replay.wall_s:.2f}x real time with the nodes "
               f"replaced by their recorded frames (bus traffic only), the controller unchanged (its compute "
               f"p50 {replay_compute['p50']:.1f} us, p99 {replay_compute['p99']:.1f} us)")
-    floor_median, floor_mean = _bus_floor()
-    print(f"bus floor          {floor_median:.1f} us median, {floor_mean:.1f} us mean per tick: python-can's virtual "
-          "bus carrying one tick's frames, no computation")
-    floor_median, floor_mean = _bus_floor(with_codec=True)
+    interface = cell.bus.__class__.__name__
+    floor_median, floor_mean = _bus_floor(args.interface or DEFAULT_INTERFACE)
+    print(f"bus floor          {floor_median:.1f} us median, {floor_mean:.1f} us mean per tick: the run's bus "
+          f"({interface}) carrying one tick's frames, no computation")
+    floor_median, floor_mean = _bus_floor(args.interface or DEFAULT_INTERFACE, with_codec=True)
     print(f"frame floor        {floor_median:.1f} us median, {floor_mean:.1f} us mean per tick: the same with every "
           "frame encoded and decoded by the codec, no state machine")
     p50, p99, p999 = _machine_tail(compute["p50"])

@@ -2,11 +2,13 @@
 
 ``open_bus`` takes the interface from its argument, else from python-can's
 own configuration (``can.rc``, ``CAN_INTERFACE``/``CAN_CHANNEL``/``CAN_CONFIG``
-environment, ``~/.canrc`` / ``can.conf`` files), else ``virtual``: the
-embedded default, an in-process bus on which every participant opened with
-the same channel name sees every other's frames. ``socketcan`` defaults to
-``vcan0``; any other python-can interface (``slcan`` over pyserial, ``pcan``,
-``kvaser``, ...) gets the channel and extra keyword configuration as given.
+environment, ``~/.canrc`` / ``can.conf`` files), else ``weldemu-lockstep``
+(``canbus.lockstep``): the embedded default, an in-process bus on which
+every participant opened with the same channel name sees every other's
+frames, as on python-can's ``virtual`` interface, which works too.
+``socketcan`` defaults to ``vcan0``; any other python-can interface
+(``slcan`` over pyserial, ``pcan``, ``kvaser``, ...) gets the channel and
+extra keyword configuration as given.
 
 Receive filters are derived from the DBC's receiver lists: node ``Drive3``
 gets exactly the 11-bit ids of the messages that name ``Drive3`` as a
@@ -24,10 +26,12 @@ from cantools.database.can import Database
 
 from canbus import ids
 from canbus.codec import load_database
+from canbus.lockstep import INTERFACE_NAME as LOCKSTEP_INTERFACE
 from weldemu.errors import UserError
 
-DEFAULT_INTERFACE = "virtual"
-DEFAULT_CHANNELS = {"virtual": "weldcell", "socketcan": "vcan0"}
+DEFAULT_INTERFACE = LOCKSTEP_INTERFACE
+IN_PROCESS_INTERFACES = frozenset((LOCKSTEP_INTERFACE, "virtual"))
+DEFAULT_CHANNELS = {LOCKSTEP_INTERFACE: "weldcell", "virtual": "weldcell", "socketcan": "vcan0"}
 STANDARD_ID_MASK = 0x7FF
 SLCAN_FD_CLOCK_HZ = 80_000_000   # any clock that realises 1M/5M; slcan sends only the two rates
 
@@ -56,13 +60,13 @@ def receive_filters(node: str, db: Database | None = None) -> list[dict[str, Any
             for m in sorted(db.messages, key=lambda m: m.frame_id) if node in m.receivers]
 
 
-def _configured_interface() -> str | None:
-    """The interface python-can's own configuration names, if any."""
+def configured_interface() -> str:
+    """The interface python-can's own configuration names, else ``DEFAULT_INTERFACE``."""
     for source in (can.rc, load_environment_config(), load_file_config()):
         value = source.get("interface") or source.get("bustype")
         if value:
             return str(value)
-    return None
+    return DEFAULT_INTERFACE
 
 
 def open_bus(interface: str | None = None, channel: str | int | None = None, *, fd: bool = True,
@@ -77,7 +81,7 @@ def open_bus(interface: str | None = None, channel: str | int | None = None, *, 
     Any failure to open raises ``UserError``:
     ``cannot open socketcan channel vcan0: [Errno 97] ...``.
     """
-    chosen = interface or _configured_interface() or DEFAULT_INTERFACE
+    chosen = interface or configured_interface()
     given: dict[str, Any] = {"interface": chosen, **config}
     if channel is not None:
         given["channel"] = channel
@@ -92,7 +96,7 @@ def open_bus(interface: str | None = None, channel: str | int | None = None, *, 
     if merged.get("channel") is None and chosen in DEFAULT_CHANNELS:
         merged["channel"] = DEFAULT_CHANNELS[chosen]
     if chosen == "virtual" and fd:
-        merged.setdefault("protocol", can.CanProtocol.CAN_FD)
+        merged.setdefault("protocol", can.CanProtocol.CAN_FD)      # the lockstep bus takes ``fd`` itself
     if chosen == "slcan" and fd and merged.get("data_bitrate"):
         # python-can's slcan speaks CAN FD (the CANable 2.0 firmware's commands, 2 or 5 Mbit/s
         # data phase) only when given a BitTimingFd; it reads the two bit rates from it.
@@ -111,11 +115,11 @@ def add_bus_arguments(parser: argparse.ArgumentParser) -> None:
     """Add the bus flags every bus-using command shares."""
     group = parser.add_argument_group("bus")
     group.add_argument("--interface", default=None,
-                       help="python-can interface (virtual, socketcan, slcan, pcan, ...); "
-                            "default: python-can config/environment, else virtual")
+                       help=f"python-can interface ({LOCKSTEP_INTERFACE}, virtual, socketcan, slcan, pcan, ...); "
+                            f"default: python-can config/environment, else {LOCKSTEP_INTERFACE}")
     group.add_argument("--channel", default=None,
                        help=f"channel (default {DEFAULT_CHANNELS['socketcan']} for socketcan, "
-                            f"{DEFAULT_CHANNELS['virtual']!r} for virtual)")
+                            f"{DEFAULT_CHANNELS['virtual']!r} for the in-process buses)")
     group.add_argument("--bitrate", type=int, default=None, metavar="BIT_S",
                        help="nominal bit rate, for interfaces that set it (not socketcan)")
     group.add_argument("--data-bitrate", type=int, default=None, metavar="BIT_S",

@@ -37,7 +37,6 @@ Positions are radians, currents amperes, voltages volts, wire feed m/min.
 """
 from __future__ import annotations
 
-import copy
 import functools
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
@@ -53,11 +52,6 @@ from canbus import ids
 from canbus.crc import Reject, Rejection, payload_crc, with_payload_crc
 from canbus.packer import LinearPacker, SignalPacker, TupleUnpacker, accepted_range, payload_codec
 from weldemu.errors import UserError
-
-try:
-    from canbus import _frame as _c_frame
-except ImportError:     # not built (no compiler, not CPython): the Python references build the same frames
-    _c_frame = None
 
 # Installed from a wheel or the sdist, the DBC is inside the package (setup.py copies it there);
 # in the checkout (an editable install) it is dbc/weld_cell.dbc.
@@ -76,69 +70,10 @@ class FrameRejected(Exception):
         self.rejection = rejection
 
 
-class CellFrame(can.Message):
-    """The ``can.Message`` the codec builds: identical, built and deep-copied cheaply.
-
-    python-can's virtual bus deep-copies every frame once per receiving bus
-    object, and a tick sends about nine frames; ``can.Message.__init__`` and
-    its ``__deepcopy__`` (``copy``'s reduce machinery for the payload) cost
-    several times a plain assignment of the slots. ``CellFrame.fd(frame_id,
-    data, timestamp)`` (:func:`_fd_frame`) and the copy (:func:`_copy_frame`)
-    set every slot of ``can.Message`` (``tests/test_can_codec.py`` checks the
-    list against python-can's): the copy is a new frame with every field,
-    the payload in a new ``bytearray`` and the channel (a name or number)
-    deep-copied unless immutable. Both run in C (``canbus._frame``) where it
-    is built, with the same slots and errors.
-    """
-
-    __slots__ = ()
-
-
-def _fd_frame(frame_id: int, data: bytes, timestamp: float, /) -> CellFrame:
-    """A CAN FD data frame with bit-rate switch and a standard id, as ``can.Message(...)`` builds it."""
-    frame = _new_frame(CellFrame)
-    frame.timestamp = timestamp
-    frame.arbitration_id = frame_id
-    frame.is_extended_id = frame.is_remote_frame = frame.is_error_frame = False
-    frame.channel = None
-    frame.data = bytearray(data)
-    frame.dlc = len(data)
-    frame.is_fd = frame.bitrate_switch = frame.is_rx = True
-    frame.error_state_indicator = False
-    return frame
-
-
-def _copy_frame(self: CellFrame, memo: dict) -> CellFrame:
-    """``CellFrame.__deepcopy__``."""
-    # copy.deepcopy then keeps this frame alive in the list at memo[id(memo)], which it creates on
-    # a KeyError the first time; the virtual bus starts a new memo for every frame, so that error
-    # was raised and caught for every frame on the bus. Creating the list first skips it.
-    memo.setdefault(id(memo), [])
-    channel = self.channel
-    if not isinstance(channel, (str, int, type(None))):
-        channel = copy.deepcopy(channel, memo)
-    frame = _new_frame(CellFrame)
-    frame.timestamp = self.timestamp
-    frame.arbitration_id = self.arbitration_id
-    frame.is_extended_id = self.is_extended_id
-    frame.is_remote_frame = self.is_remote_frame
-    frame.is_error_frame = self.is_error_frame
-    frame.channel = channel
-    frame.dlc = self.dlc
-    frame.data = bytearray(self.data)
-    frame.is_fd = self.is_fd
-    frame.is_rx = self.is_rx
-    frame.bitrate_switch = self.bitrate_switch
-    frame.error_state_indicator = self.error_state_indicator
-    return frame
-
-
-_new_frame = object.__new__
-if _c_frame is None:
-    CellFrame.fd = staticmethod(_fd_frame)
-    CellFrame.__deepcopy__ = _copy_frame
-else:
-    CellFrame.fd, CellFrame.__deepcopy__ = _c_frame.bind(CellFrame, copy.deepcopy)
+def fd_frame(frame_id: int, data: bytes, timestamp: float = 0.0) -> can.Message:
+    """The cell's frame: a CAN FD data frame with bit-rate switch and standard id ``frame_id`` carrying ``data``."""
+    return can.Message(timestamp=timestamp, arbitration_id=frame_id, is_extended_id=False, data=data, is_fd=True,
+                       bitrate_switch=True)
 
 
 class JointSetpointsFrame(NamedTuple):
@@ -377,9 +312,7 @@ class CellCodec:
 
     def encode(self, name: str, signals: Mapping[str, object], timestamp: float = 0.0) -> can.Message:
         """A CAN FD (BRS) ``can.Message`` of ``name`` carrying ``signals``."""
-        return self._frame(self._by_name[name].message.frame_id, self.encode_data(name, signals), timestamp)
-
-    _frame = staticmethod(CellFrame.fd)
+        return fd_frame(self._by_name[name].message.frame_id, self.encode_data(name, signals), timestamp)
 
     def check(self, msg: can.Message) -> Rejection | None:
         """Why a receiver must drop ``msg`` (id, frame type, length, CRC), or ``None``.
@@ -506,11 +439,11 @@ class CellCodec:
         Same bytes as ``encode("JointSetpoints", ...)``; raises cantools
         ``EncodeError`` for a value outside its DBC range.
         """
-        return self._frame(self._sp_id, self._sp_pack((*positions_rad, *ctrl, counter)), timestamp)
+        return fd_frame(self._sp_id, self._sp_pack((*positions_rad, *ctrl, counter)), timestamp)
 
     def encode_sync(self, counter: int, timestamp: float = 0.0) -> can.Message:
         """SYNC with ``SYNC_Counter`` = ``counter``: the bytes of ``encode("SYNC", ...)``."""
-        return self._frame(self._sync_id, self._sync_pack((counter,)), timestamp)
+        return fd_frame(self._sync_id, self._sync_pack((counter,)), timestamp)
 
     def decode_sync(self, msg: can.Message) -> int:
         """The SYNC_Counter of the SYNC in ``msg``; raises ``FrameRejected`` (id, length, range)."""
@@ -542,7 +475,7 @@ class CellCodec:
         """DriveFeedback<joint> (1..6); the following error is saturated to its field."""
         data = self._df_packs[joint]((actual_pos_rad, statusword, counter,
                                       self.saturate_following_error(following_error_rad)))
-        return self._frame(self._df_ids[joint], data, timestamp)
+        return fd_frame(self._df_ids[joint], data, timestamp)
 
     def decode_drive_feedback(self, msg: can.Message) -> DriveFeedbackFrame:
         """The DriveFeedback<n> in ``msg``; raises ``FrameRejected`` (id, length, range)."""
@@ -587,7 +520,7 @@ class CellCodec:
         ``encode("WpsStatus", ...)``; raises cantools ``EncodeError`` for a value outside its DBC range."""
         data = self._wps_pack((state, counter, arc_established, wire_stick, gas_valve, fault, current_a, voltage_v,
                                wire_feed_m_min))
-        return self._frame(self._wps_id, data, timestamp)
+        return fd_frame(self._wps_id, data, timestamp)
 
     def encode_arc_command(self, mode: int, alive: int, current_a: float, voltage_v: float, wire_feed_m_min: float,
                            crater_current_a: float, crater_voltage_v: float, crater_wire_feed_m_min: float,
@@ -596,4 +529,4 @@ class CellCodec:
         raises cantools ``EncodeError`` for a value outside its DBC range."""
         data = self._arc_pack((mode, alive, current_a, voltage_v, wire_feed_m_min, crater_current_a,
                                crater_voltage_v, crater_wire_feed_m_min))
-        return self._frame(self._arc_id, data, timestamp)
+        return fd_frame(self._arc_id, data, timestamp)

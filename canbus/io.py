@@ -27,7 +27,9 @@ class FrameRecorder(can.Listener):
     """A ``can.Listener`` writing frames to ``path`` with a python-can ``Logger``.
 
     ``clock()`` gives each frame's timestamp (s); ``None`` keeps the frame's
-    own timestamp. Frames are copied before restamping: the caller's
+    own timestamp. ``channel`` names the bus in every line (``None``: the
+    frame's own channel; on the in-process ``weldemu-lockstep`` bus that is
+    the sender's). Frames are copied before restamping: the caller's
     ``can.Message`` is never modified. Use as a context manager or call
     ``stop()`` to flush and close the file.
 
@@ -38,12 +40,13 @@ class FrameRecorder(can.Listener):
     """
 
     def __init__(self, path: str | Path, clock: Callable[[], float] | None = None, *,
-                 deferred: bool = False) -> None:
+                 deferred: bool = False, channel: str | None = None) -> None:
         try:
             self._writer = can.Logger(str(path))
         except (OSError, ValueError) as exc:
             raise UserError(f"log: cannot write {path}: {exc}") from exc
         self._clock = clock
+        self._channel = channel
         self._pending: list[tuple[can.Message, bool, float | None]] | None = [] if deferred else None
         self.path = Path(path)
         self.count = 0
@@ -62,6 +65,8 @@ class FrameRecorder(can.Listener):
         stamped.is_rx = is_rx
         if timestamp is not None:
             stamped.timestamp = timestamp
+        if self._channel is not None:
+            stamped.channel = self._channel
         self._writer.on_message_received(stamped)
 
     def write_pending(self) -> None:

@@ -37,7 +37,7 @@ from typing import NamedTuple
 
 from cantools.database import EncodeError
 from cantools.database.can import Message
-from cantools.database.conversion import IdentityConversion, LinearConversion, NamedSignalConversion
+from cantools.database.conversion import BaseConversion, IdentityConversion, LinearConversion, NamedSignalConversion
 
 from canbus.crc import data_id_crc, payload_crc, with_payload_crc
 
@@ -215,9 +215,13 @@ def _shifted(source: str, shift: int) -> str:
 
 
 def _conversion(signal):
+    """The numeric conversion of ``signal``; for one with a value table, the conversion cantools builds
+    for its numbers (``NamedSignalConversion`` makes it with ``BaseConversion.factory`` from the same
+    scale, offset and raw type, and decodes ``decode_choices=False`` with it)."""
     conversion = signal.conversion
     if isinstance(conversion, NamedSignalConversion):
-        conversion = conversion._conversion     # what raw_to_scaled(raw, False) delegates to
+        conversion = BaseConversion.factory(scale=conversion.scale, offset=conversion.offset, choices=None,
+                                            is_float=conversion.is_float)
     return conversion
 
 

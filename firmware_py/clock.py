@@ -27,6 +27,14 @@ Conventions
   ``recent_stall_ns()`` the longest of the last ``STALL_WINDOW_S``, which is
   what a fault raised now can blame (docs/timing.md).
 
+- Hand-off: ``hand_off(now_s)``, when set, is called by ``wait_next()`` at
+  the end of each tick, with the tick's time (``now_ns() * 1e-9``), before
+  the clock moves on: whoever emulates the rest of the bus in this process
+  (the in-process nodes of ``weldemu run``, stepped by their runner) takes
+  the tick's frames there and answers them, so the loop itself sees only a
+  bus and a clock. If it raises, the clock still moves on to the next tick
+  and ``wait_next()`` then raises :class:`HandOffError` from it.
+
 The real-time process settings (SCHED_FIFO, CPU affinity, gc freeze and
 mlockall) are applied by :func:`realtime_section`, a context manager that
 restores what it changed; each setting the OS refuses produces one warning
@@ -64,10 +72,15 @@ def warn_stderr(message: str) -> None:
     print(f"weldemu: warning: {message}", file=sys.stderr)
 
 
+class HandOffError(Exception):
+    """The clock's ``hand_off`` raised (the exception is the ``__cause__``); the clock has moved on."""
+
+
 class TickClock(Protocol):
     """The interface the controller loop uses; both clocks implement it."""
 
     realtime: bool
+    hand_off: Callable[[float], object] | None
     period_ns: int
     tick: int
     overruns: int
@@ -144,8 +157,9 @@ class _SectionClock:
 
     settings: "RealtimeSettings"
 
-    def __init__(self, period_s: float, warn: WarnFn) -> None:
+    def __init__(self, period_s: float, warn: WarnFn, hand_off: Callable[[float], object] | None) -> None:
         self.period_ns = _period_ns(period_s)
+        self.hand_off = hand_off
         self._warn = warn
         self._section: contextlib.ExitStack | None = None
         self.applied: list[str] = []
@@ -160,6 +174,27 @@ class _SectionClock:
         self._stalls: deque[tuple[int, int]] = deque()
 
     def start(self) -> None:
+        raise NotImplementedError
+
+    def now_ns(self) -> int:
+        raise NotImplementedError
+
+    def wait_next(self) -> int:
+        """Hand the tick off (``hand_off``), then move on to the next tick; return the wake-up lateness in ns.
+
+        Raises :class:`HandOffError` after moving on when the hand-off raised."""
+        failure = None
+        if self.hand_off is not None:
+            try:
+                self.hand_off(self.now_ns() * 1e-9)
+            except Exception as exc:          # noqa: BLE001 - the clock moves on; the caller names it
+                failure = exc
+        lateness_ns = self._next()
+        if failure is not None:
+            raise HandOffError(str(failure)) from failure
+        return lateness_ns
+
+    def _next(self) -> int:
         raise NotImplementedError
 
     def recent_stall_ns(self) -> int:
@@ -209,10 +244,11 @@ class RealtimeClock(_SectionClock):
         lock_memory: bool = False,
         gc_freeze: bool = True,
         warn: WarnFn = warn_stderr,
+        hand_off: Callable[[float], object] | None = None,
     ) -> None:
         if spin_us < 0:
             raise ValueError(f"spin_us: must be >= 0, got {spin_us}")
-        super().__init__(period_s, warn)
+        super().__init__(period_s, warn, hand_off)
         self.spin_ns = round(spin_us * 1000)
         self.settings = RealtimeSettings(priority=priority, cpu=cpu, lock_memory=lock_memory, gc_freeze=gc_freeze)
         self._sleeper = _AbsoluteSleeper()
@@ -233,7 +269,7 @@ class RealtimeClock(_SectionClock):
         """Current CLOCK_MONOTONIC time in ns."""
         return time.monotonic_ns()
 
-    def wait_next(self) -> int:
+    def _next(self) -> int:
         """Wait for the next deadline; return the wake-up lateness in ns.
 
         If the work has already reached the next deadline, the tick is an
@@ -280,8 +316,8 @@ class LockstepClock(_SectionClock):
     realtime = False
 
     def __init__(self, period_s: float, t0_ns: int = 0, gc_freeze: bool = False,
-                 warn: WarnFn = warn_stderr) -> None:
-        super().__init__(period_s, warn)
+                 warn: WarnFn = warn_stderr, hand_off: Callable[[float], object] | None = None) -> None:
+        super().__init__(period_s, warn, hand_off)
         self.t0_ns = t0_ns
         self.settings = RealtimeSettings(gc_freeze=gc_freeze)
 
@@ -295,7 +331,7 @@ class LockstepClock(_SectionClock):
         """Emulated time t0 + tick·P in ns."""
         return self.t0_ns + self.tick * self.period_ns
 
-    def wait_next(self) -> int:
+    def _next(self) -> int:
         """Advance one period; return the lateness (always 0)."""
         now = time.monotonic_ns()
         self.last_compute_ns = now - self._wake_ns

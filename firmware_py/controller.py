@@ -12,11 +12,13 @@ Every tick, in this order:
    heartbeat when due;
 5. **bookkeeping**: compute time, missed feedback.
 
-Clocks (:mod:`firmware_py.clock`): ``lockstep`` (emulated time, the
-in-process nodes are stepped after the send; with external nodes tick k+1
-starts when every drive has answered SYNC k or ``feedback_timeout_s`` has
-passed, which counts a miss) and ``realtime`` (absolute deadlines). Log
-timestamps are the loop's clock: emulated seconds in lockstep.
+The loop sees a bus and a clock (:mod:`firmware_py.clock`): ``lockstep``
+(emulated time) or ``realtime`` (absolute deadlines). Nodes emulated in this
+process answer between ticks, in the clock's hand-off (their runner steps
+them there); in lockstep without a hand-off the nodes are elsewhere on the
+bus, and tick k+1 starts when every drive has answered SYNC k or
+``feedback_timeout_s`` has passed, which counts a miss. Log timestamps are
+the loop's clock: emulated seconds in lockstep.
 """
 from __future__ import annotations
 
@@ -33,8 +35,7 @@ from canbus.ids import ArcMode
 from canbus.codec import CellCodec, FrameRejected, WpsStatusFrame
 from canbus.crc import COUNTER_MODULO, AliveCounter, Reject, next_counter
 from canbus.io import FrameRecorder
-from canbus.nodes.runner import LockstepRunner
-from firmware_py.clock import TickClock
+from firmware_py.clock import HandOffError, TickClock
 from firmware_py.pattern.stitch import ArcFeedback
 from firmware_py.preflight import FlightPlan
 from firmware_py.sequencer import CellInputs, CellSequencer, CellState
@@ -113,6 +114,8 @@ def _failure_fault(exc: BaseException) -> str:
     """The report's fault for an exception that ended the loop."""
     if isinstance(exc, TickFailure):
         return exc.fault
+    if isinstance(exc, HandOffError):       # the in-process nodes, stepped in the clock's hand-off
+        return f"node_error: {_describe(exc.__cause__ or exc)}"
     if isinstance(exc, KeyboardInterrupt):
         return "sigint"
     return f"internal_error: {_describe(exc)}"
@@ -122,14 +125,12 @@ class Controller:
     """See the module docstring."""
 
     def __init__(self, plan: FlightPlan, bus: can.BusABC, clock: TickClock, *, codec: CellCodec | None = None,
-                 nodes: LockstepRunner | None = None, recorder: FrameRecorder | None = None,
-                 lockstep: bool = True, feedback_timeout_s: float = DEAD_NODE_TIMEOUT_S,
+                 recorder: FrameRecorder | None = None, lockstep: bool = True, feedback_timeout_s: float = DEAD_NODE_TIMEOUT_S,
                  channel_name: str | None = None, heartbeat_timeout_s: float = HEARTBEAT_TIMEOUT_S) -> None:
         self.plan = plan
         self.bus = bus
         self.clock = clock
         self.codec = codec or CellCodec()
-        self.nodes = nodes
         self.recorder = recorder
         self.lockstep = lockstep
         self.feedback_timeout_s = feedback_timeout_s
@@ -189,6 +190,12 @@ class Controller:
     def now_s(self) -> float:
         return self.clock.now_ns() * 1e-9
 
+    @property
+    def awaits_nodes(self) -> bool:
+        """Lockstep with nodes elsewhere on the bus (no clock hand-off steps them): the loop resets their
+        communication at the start and waits for their answers to every SYNC."""
+        return self.lockstep and self.clock.hand_off is None
+
     def request_stop(self, reason: str) -> None:
         """Ask for a fault stop at the next tick (signal handlers, E-stop, console)."""
         self._stop_request = reason
@@ -216,7 +223,7 @@ class Controller:
         try:
             failed = False
             try:
-                if self.lockstep and self.nodes is None:
+                if self.awaits_nodes:
                     # External nodes restart with the run (CiA 301 reset communication: boot-up, node
                     # clocks from zero), so their frames fall on the same ticks on any host.
                     self._transmit(self.codec.encode("NMT", {"NMT_Command": "RESET_COMMUNICATION",
@@ -232,11 +239,6 @@ class Controller:
                 self._drain(progress, first_at_once=failed)
         finally:
             self.wall_s = time.perf_counter() - start
-            if self.nodes is not None:
-                try:
-                    self.nodes.hand_back()      # the drive objects up to date for whoever inspects them
-                except Exception:               # noqa: BLE001 - a broken node has been reported already
-                    pass
 
     def _loop(self, progress: Callable[["Controller"], None] | None) -> None:
         """The normal ticks, up to DONE or the first FAULT tick."""
@@ -264,8 +266,8 @@ class Controller:
             if wait:
                 try:
                     self.lateness.add(self.clock.wait_next())
-                except Exception:               # noqa: BLE001 - keep draining on the clock we have
-                    pass
+                except Exception:               # noqa: BLE001 - the hand-off (a node) failed: counted,
+                    self.counters.drain_errors += 1     # and the clock has moved on
             wait = True
             self._guarded_tick()
             if progress is not None:
@@ -278,10 +280,10 @@ class Controller:
     def tick(self) -> None:
         """One cycle of the loop (see the module docstring).
 
-        Compute time is the controller's own work (read to send); stepping
-        the in-process nodes afterwards is the emulated bus's, not counted.
-        Exceptions of the log writer and of the nodes leave as
-        :class:`TickFailure` with the fault they mean.
+        Compute time is the controller's own work (read to send). An
+        exception of the log writer leaves as :class:`TickFailure` with the
+        fault it means. In lockstep with nodes elsewhere (:attr:`awaits_nodes`)
+        the tick ends when they have answered.
         """
         started = time.perf_counter_ns()
         self._read_frames()
@@ -295,15 +297,11 @@ class Controller:
                 self.recorder.write_pending()
             except OSError as exc:
                 raise TickFailure(self._drop_log(exc)) from exc
-        if self.nodes is not None:
-            try:
-                self.nodes.step(self.now_s())
-            except Exception as exc:
-                raise TickFailure(f"node_error: {_describe(exc)}") from exc
-        elif self.lockstep and self._expect_feedback:
-            self._await_feedback()
-        elif self.lockstep and self.counters.ticks == 1:
-            self._await_boot()
+        if self.awaits_nodes:
+            if self._expect_feedback:
+                self._await_feedback()
+            elif self.counters.ticks == 1:
+                self._await_boot()
 
     def _await_boot(self) -> None:
         """Lockstep with external nodes, after tick 0 (which reset their communication): wait (wall
@@ -320,7 +318,7 @@ class Controller:
         """A drain tick: the stages of :meth:`tick`, each of whose failures is counted and passed over;
         when the normal frames cannot be sent, ArcCommand OFF goes out on its own."""
         stages = (self._read_frames, self._step_sequencer, self._send_or_arc_off, self._write_log,
-                  self._step_nodes)
+                  self._await_answers)
         for stage in stages:
             try:
                 stage()
@@ -347,10 +345,8 @@ class Controller:
                 self._drop_log(exc)
                 raise
 
-    def _step_nodes(self) -> None:
-        if self.nodes is not None:
-            self.nodes.step(self.now_s())
-        elif self.lockstep and self._expect_feedback and not self._nodes_dead:
+    def _await_answers(self) -> None:
+        if self.awaits_nodes and self._expect_feedback and not self._nodes_dead:
             self._await_feedback()
 
     def _drop_log(self, exc: OSError) -> str:

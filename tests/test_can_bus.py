@@ -1,14 +1,16 @@
-"""Bus factory: virtual default, python-can config, filters per node, errors, CLI flags."""
+"""Bus factory: the in-process lockstep default (or virtual), python-can config, filters per node, errors, CLI flags."""
 from __future__ import annotations
 
 import argparse
 import contextlib
 
 import can
+from can.interfaces.virtual import VirtualBus
 import pytest
 
 from canbus.bus import add_bus_arguments, bus_from_args, drive_node, open_bus, receive_filters
 from canbus.codec import CellCodec
+from canbus.lockstep import LockstepBus
 from weldemu.errors import UserError
 
 CODEC = CellCodec()
@@ -29,10 +31,10 @@ def no_python_can_config(monkeypatch):
         monkeypatch.delenv(name, raising=False)
 
 
-def test_default_is_an_in_process_fd_virtual_bus():
-    with opened() as a, opened() as b:
-        assert isinstance(a, can.interfaces.virtual.VirtualBus)
-        assert a.protocol is can.CanProtocol.CAN_FD
+@pytest.mark.parametrize("interface, bus_class", [(None, LockstepBus), ("virtual", VirtualBus)])
+def test_default_is_an_in_process_fd_lockstep_bus_and_virtual_works_too(interface, bus_class):
+    with opened(interface) as a, opened(interface) as b:
+        assert type(a) is bus_class and a.protocol is can.CanProtocol.CAN_FD
         sent = CODEC.encode_joint_setpoints([0.25] * 6, [15] * 6, 9)
         a.send(sent)
         got = b.recv(1.0)

@@ -1,18 +1,14 @@
 """cantools round trips, E2E CRC and counters, rejections, fast paths bit-exact with cantools."""
 from __future__ import annotations
 
-import copy
-import gc
-import sys
-
 import can
 import pytest
 from cantools.database import EncodeError
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from canbus import _frame, ids
-from canbus.codec import CellCodec, CellFrame, FrameRejected, _copy_frame, _fd_frame
+from canbus import ids
+from canbus.codec import CellCodec, FrameRejected, fd_frame
 from canbus.crc import AliveCounter, Reject, crc16_ccitt_false, frame_crc, next_counter
 
 CODEC = CellCodec()
@@ -249,156 +245,24 @@ def test_controlword_subset_maps_cia402_bits():
     assert ids.controlword_from_ctrl(ids.Ctrl.FAULT_RESET | ids.CTRL_SWITCH_ON) == 0x0087
 
 
-# -- CellFrame: built and copied by slot assignment (C and Python reference) ---
+# -- the codec's frames are plain can.Message -------------------------------------
 
-MESSAGE_SLOTS = sorted({slot for cls in can.Message.__mro__ for slot in getattr(cls, "__slots__", ())}
-                       - {"__weakref__"})
-#: (build, copy) of each implementation: the C one CellFrame uses, and the Python reference.
-FRAME_PATHS = {"c": (_frame.fd, CellFrame.__deepcopy__), "python": (_fd_frame, _copy_frame)}
-
-
-def _fields(msg):
-    return {slot: getattr(msg, slot) for slot in MESSAGE_SLOTS}
-
-
-def _typed_fields(msg):
-    return {slot: (type(value), value) for slot, value in _fields(msg).items()}
-
-
-def test_cell_frame_uses_the_c_paths():
-    assert CellFrame.fd is _frame.fd
-    assert type(CellFrame.__dict__["__deepcopy__"]).__name__ == "method_descriptor"
-
-
-@pytest.mark.parametrize("path", FRAME_PATHS)
 @pytest.mark.parametrize("data", [b"", bytes(range(12)), bytearray(64), memoryview(bytes(range(8)))])
-def test_cell_frame_is_what_can_message_builds(path, data):
-    build, _ = FRAME_PATHS[path]
-    built = build(0x181, data, 1.25)
-    reference = can.Message(arbitration_id=0x181, data=data, is_extended_id=False, is_fd=True,
-                            bitrate_switch=True, timestamp=1.25)
-    assert type(built) is CellFrame and _typed_fields(built) == _typed_fields(reference)
-    assert built.data is not data
+def test_fd_frame_is_the_can_message_python_can_builds(data):
+    built = fd_frame(0x181, data, 1.25)
+    assert type(built) is can.Message
+    assert built.equals(can.Message(arbitration_id=0x181, data=bytes(data), is_extended_id=False, is_fd=True,
+                                    bitrate_switch=True, timestamp=1.25))
+    assert (built.is_rx, built.channel, built.is_remote_frame, built.is_error_frame) == (True, None, False, False)
 
 
-@pytest.mark.parametrize("path", FRAME_PATHS)
-def test_cell_frame_keeps_the_given_objects(path):
-    build, _ = FRAME_PATHS[path]
-    frame_id, timestamp = 0x1234_5678_9, 12345.678     # objects, not cached small ints
-    built = build(frame_id, b"\x01", timestamp)
-    assert built.arbitration_id is frame_id and built.timestamp is timestamp
-
-
-@pytest.mark.parametrize("path", FRAME_PATHS)
-@pytest.mark.parametrize("args, error", [((0x181, None, 0.0), TypeError), ((0x181, 5, 0.0), TypeError),
-                                         ((0x181, "text", 0.0), TypeError), ((0x181, b""), TypeError)])
-def test_cell_frame_build_errors(path, args, error):
-    build, _ = FRAME_PATHS[path]
-    with pytest.raises(error):
-        build(*args)
-
-
-@pytest.mark.parametrize("path", FRAME_PATHS)
-@pytest.mark.parametrize("channel", [None, "vcan0", 3, True, ["a", "list"], ("tuple", ["in", "it"])])
-def test_cell_frame_deep_copy_copies_every_slot(path, channel):
-    build, copier = FRAME_PATHS[path]
-    frame = build(0x281, bytes(range(32)), 2.5)
-    frame.channel, frame.is_rx, frame.error_state_indicator, frame.dlc = channel, False, True, 31
-    memo = {}
-    clone = copier(frame, memo)
-    assert type(clone) is CellFrame and _typed_fields(clone) == _typed_fields(frame)
-    assert clone.data is not frame.data and type(clone.data) is bytearray
-    assert (clone.channel is channel) == isinstance(channel, (str, int, type(None)))
-    reference_memo = {}
-    copy.deepcopy(channel, reference_memo)      # what copy keeps alive for the channel alone
-    assert memo[id(memo)] == reference_memo.get(id(reference_memo), [])
-
-
-@pytest.mark.parametrize("path", FRAME_PATHS)
-def test_cell_frame_deep_copy_shares_the_memo(path):
-    _, copier = FRAME_PATHS[path]
-    channel = ["shared"]
-    first, second = CellFrame.fd(0x281, b"\x01", 0.0), CellFrame.fd(0x282, b"\x02", 0.0)
-    first.channel = second.channel = channel
-    memo = {}
-    assert copier(first, memo).channel is copier(second, memo).channel is memo[id(channel)]
-    keep_alive = memo[id(memo)]
-    assert copier(first, memo) is not None and memo[id(memo)] is keep_alive     # created once
-
-
-@pytest.mark.parametrize("path", FRAME_PATHS)
-def test_cell_frame_deep_copy_calls_a_mapping_memos_setdefault(path):
-    _, copier = FRAME_PATHS[path]
-
-    class Memo(dict):
-        calls = []
-
-        def setdefault(self, key, default=None):
-            self.calls.append(key)
-            return super().setdefault(key, default)
-
-    memo = Memo()
-    copier(CellFrame.fd(0x281, b"", 0.0), memo)
-    assert Memo.calls == [id(memo)] and memo[id(memo)] == []
-
-
-@pytest.mark.parametrize("path", FRAME_PATHS)
-def test_cell_frame_deep_copy_errors(path):
-    _, copier = FRAME_PATHS[path]
-    unset = CellFrame.__new__(CellFrame)
-    with pytest.raises(AttributeError):
-        copier(unset, {})
-    frame = CellFrame.fd(0x281, b"", 0.0)
-    frame.data = None
-    with pytest.raises(TypeError):
-        copier(frame, {})
-    frame = CellFrame.fd(0x281, b"", 0.0)
-    frame.channel = type("Uncopyable", (), {"__deepcopy__": lambda self, memo: 1 / 0})()
-    with pytest.raises(ZeroDivisionError):
-        copier(frame, {})
-    with pytest.raises(AttributeError):
-        copier(CellFrame.fd(0x281, b"", 0.0), None)
-
-
-def test_cell_frame_c_paths_keep_reference_counts():
-    build, copier = FRAME_PATHS["c"]
-    timestamp, frame_id, data, channel = 3.25, 0x1234_5678_9, b"\x05" * 16, ["bus"]
-
-    def build_and_copy(times):
-        for _ in range(times):
-            frame = build(frame_id, data, timestamp)
-            frame.channel = channel
-            copier(frame, {})
-
-    build_and_copy(10)
-    gc.collect()
-    before = [sys.getrefcount(obj) for obj in (timestamp, frame_id, data, channel)]
-    blocks = sys.getallocatedblocks()
-    build_and_copy(1000)
-    gc.collect()
-    assert sys.getallocatedblocks() - blocks < 100      # nothing left behind per frame (a leak gives >= 1000)
-    for bad_data in (None, 5):
-        with pytest.raises(TypeError):
-            build(frame_id, bad_data, timestamp)
-    assert [sys.getrefcount(obj) for obj in (timestamp, frame_id, data, channel)] == before
-
-
-def test_frame_bind_rejects_a_class_without_the_slots():
-    with pytest.raises(TypeError, match="timestamp"):
-        _frame.bind(type("NoSlots", (), {"timestamp": 0.0}), copy.deepcopy)
-    with pytest.raises(AttributeError):
-        _frame.bind(type("Missing", (), {}), copy.deepcopy)
-
-
-def test_cell_frame_deep_copy_keeps_the_memo_contract():
-    frame = CellFrame.fd(0x281, bytes(range(32)), 2.5)
-    first, second = copy.deepcopy([frame, frame])
-    assert first is second and first is not frame
-    for original in (frame, can.Message(arbitration_id=0x281, data=bytes(8))):
-        memo = {}
-        clone = copy.deepcopy(original, memo)
-        assert memo[id(original)] is clone
-        assert memo[id(memo)][-1] is original      # kept alive as long as the memo, as copy does
+def test_every_encoder_gives_a_plain_can_message():
+    frames = [CODEC.encode("NMT", {"NMT_Command": "START", "NMT_NodeId": 0}), CODEC.encode_sync(3),
+              CODEC.encode_joint_setpoints([0.0] * 6, [0] * 6, 1), CODEC.encode_drive_feedback(2, 0.1, 0x1237, 4, 0.0),
+              CODEC.encode_arc_command(0, 1, 0, 0, 0, 0, 0, 0),
+              CODEC.encode_wps_status(0, 1, 0, 0, 0, 0, 0.0, 0.0, 0.0)]
+    assert {type(frame) for frame in frames} == {can.Message}
+    assert all(frame.is_fd and frame.bitrate_switch and not frame.is_extended_id for frame in frames)
 
 
 @pytest.mark.parametrize("counter", [0, 1, 127, 255])

@@ -6,7 +6,7 @@ import os
 import pytest
 
 from firmware_py import clock as clock_mod
-from firmware_py.clock import LockstepClock, RealtimeClock, RealtimeSettings, realtime_section
+from firmware_py.clock import HandOffError, LockstepClock, RealtimeClock, RealtimeSettings, realtime_section
 
 P = 1_000_000  # 1 ms in ns
 
@@ -168,6 +168,25 @@ def test_lockstep_advances_exactly_one_period_per_tick():
     assert c.now_ns() == 7 + 250 * 4_000_000
     assert (c.tick, c.overruns, c.missed_deadlines) == (250, 0, 0)
     assert (c.longest_stall_ns, c.recent_stall_ns(), c.realtime) == (0, 0, False)
+
+
+def test_the_hand_off_gets_each_tick_at_its_time_before_the_clock_moves_on():
+    seen = []
+    c = LockstepClock(period_s=0.004, t0_ns=1_000_000, hand_off=lambda now_s: seen.append((now_s, c.tick)))
+    c.start()
+    for _ in range(3):
+        c.wait_next()
+    assert seen == [(pytest.approx(t_s, rel=1e-12), k) for k, t_s in enumerate((0.001, 0.005, 0.009))]
+
+
+def test_a_failing_hand_off_is_raised_after_the_clock_moved_on():
+    def failing(now_s):
+        raise ZeroDivisionError("node")
+    c = LockstepClock(period_s=0.001, hand_off=failing)
+    c.start()
+    with pytest.raises(HandOffError) as info:
+        c.wait_next()
+    assert isinstance(info.value.__cause__, ZeroDivisionError) and c.tick == 1
 
 
 def test_bad_period_and_spin_rejected():

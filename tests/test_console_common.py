@@ -135,8 +135,8 @@ def make_cell(directory: Path, extra: str = "", service_kwargs: dict | None = No
     channel = f"console-test-{next(_channels)}"
     bus, node_bus = open_bus("virtual", channel), open_bus("virtual", channel)
     runner = LockstepRunner(node_bus, nodes_for(plan, codec))
-    clock = LockstepClock(plan.program.motion.tick_s)
-    ctrl = Controller(plan, bus, clock, codec=codec, nodes=runner)
+    clock = LockstepClock(plan.program.motion.tick_s, hand_off=runner.step)
+    ctrl = Controller(plan, bus, clock, codec=codec)
     log_path = directory / "frames.log"
     recorder = FrameRecorder(log_path, clock=ctrl.now_s)
     ctrl.recorder = recorder

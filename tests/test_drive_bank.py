@@ -21,7 +21,7 @@ import sys
 import pytest
 
 from canbus.bus import open_bus
-from canbus.codec import CellCodec, CellFrame, FrameRejected
+from canbus.codec import CellCodec, FrameRejected, fd_frame
 from canbus.nodes import bank as bank_module
 from canbus.nodes.cia402 import OPERATION_ENABLED
 from canbus.nodes.drive import DriveConfig
@@ -387,7 +387,7 @@ def test_the_core_decodes_setpoints_as_the_codec_does():
             data = data[:rng.choice((0, 31))] if rng.random() < 0.5 else data + b"\0"
         taken = cores[0].setpoints_payload(bytes(data))
         try:
-            decoded = CODEC.decode_joint_setpoints(CellFrame.fd(CODEC.frame_id("JointSetpoints"), data, 0.0))
+            decoded = CODEC.decode_joint_setpoints(fd_frame(CODEC.frame_id("JointSetpoints"), data, 0.0))
         except FrameRejected as exc:
             verdicts[exc.rejection.reason.name] += 1
             assert not taken

@@ -27,6 +27,8 @@ import cantools
 import pytest
 
 import weldemu.commands.run as run_command
+from canbus.bus import LOCKSTEP_INTERFACE
+from canbus.nodes.wps import WpsNode
 from run_log import ARC_MODES, WPS_STATES, run_program, write_program
 from weldemu.cli import main
 
@@ -178,7 +180,7 @@ def test_log_write_failure_mid_weld_is_a_named_fault_and_the_report_is_written(t
 def test_full_disk_log_still_gets_the_arc_out(tmp_path, monkeypatch):
     """The log on /dev/full (every write ENOSPC), judged from a tap bus on the same virtual channel."""
     program = write_program(tmp_path, length_mm=20.0)
-    tap = can.Bus(interface="virtual", channel="failsafe-full", receive_own_messages=False)
+    tap = can.Bus(interface=LOCKSTEP_INTERFACE, channel="failsafe-full", receive_own_messages=False)
     full_log = tmp_path / "full.log"             # a candump log whose writes go to /dev/full
     full_log.symlink_to("/dev/full")
     monkeypatch.setattr(run_command, "check_outputs", lambda *a, **k: None)   # it refuses devices up front
@@ -220,21 +222,35 @@ def test_log_format_inspect_cannot_read_is_refused(tmp_path, capsys):
 # ---- 7. a spoofed ArcCommand after the program's OFF -----------------------------------
 
 class _Attacker:
-    """A foreign node on the cell's virtual channel, stepped once per tick (the run's progress hook).
+    """A foreign node on the cell's in-process channel, stepped once per tick after the cell's nodes, in
+    the clock's hand-off (the run's progress hook, called first after tick 0, puts it there).
 
     It watches the bus; from the first controller ArcCommand OFF after the weld's CRATER on it sends
     ``attack(attacker, ctrl)``'s frames every tick for ``ticks`` ticks, with valid CRCs and the next
     alive counters of the frames it imitates."""
 
     def __init__(self, channel: str, ticks: int) -> None:
-        self.bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
+        self.bus = can.Bus(interface=LOCKSTEP_INTERFACE, channel=channel, receive_own_messages=False)
         self.frames: list[can.Message] = []
         self.alive = {ARC_COMMAND.frame_id: 0, WPS_STATUS.frame_id: 0}
         self.crater_seen = False
         self.attack_at: int | None = None      # index in ``frames`` where the attack began
         self.ticks_left = ticks
+        self._stepped = False
 
     def __call__(self, ctrl) -> None:
+        if self._stepped:
+            return
+        self._stepped = True
+        step_nodes = ctrl.clock.hand_off
+
+        def hand_off(now_s: float) -> None:
+            step_nodes(now_s)
+            self.step(ctrl)
+
+        ctrl.clock.hand_off = hand_off
+
+    def step(self, ctrl) -> None:
         while (msg := self.bus.recv(timeout=0)) is not None:
             self.frames.append(msg)
             if msg.arbitration_id == ARC_COMMAND.frame_id:
@@ -308,7 +324,7 @@ def test_arc_reported_while_commanded_off_is_a_fault(tmp_path, monkeypatch):
 
 class _Flooder:
     def __init__(self, channel: str, per_tick: int, ticks: range) -> None:
-        self.bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
+        self.bus = can.Bus(interface=LOCKSTEP_INTERFACE, channel=channel, receive_own_messages=False)
         self.per_tick, self.ticks, self.sent = per_tick, ticks, 0
         emcy = DB.get_message_by_name("EMCY_Wps")
         self.frame = can.Message(arbitration_id=emcy.frame_id, is_extended_id=False, is_fd=True,
@@ -350,6 +366,24 @@ def test_position_jump_mid_weld_is_the_controllers_following_error(tmp_path):
     fault = run.report["fault"]
     assert fault == "following_error: joint 2 is 2.865 deg from its setpoint (motion.following_error_limit_deg = 1)"
     assert run.report["fault_at_s"] == pytest.approx(1.5, abs=0.0021)
+    assert ARC_MODES[run.of("ArcCommand")[-1][1]["ArcCmd_Mode"]] == "OFF"
+
+
+def test_an_in_process_node_that_raises_is_a_named_fault_and_the_arc_goes_out(tmp_path, monkeypatch):
+    """The power source's poll raises from 1.5 s on (mid weld): the runner steps it in the clock's
+    hand-off, so the fault is the next tick's, and the drain still sends OFF."""
+    poll = WpsNode.poll
+
+    def crashing_poll(self, now_s, *args, **kwargs):
+        if now_s >= 1.5:
+            raise RuntimeError("power source crashed")
+        return poll(self, now_s, *args, **kwargs)
+
+    monkeypatch.setattr(WpsNode, "poll", crashing_poll)
+    run = run_program(tmp_path, write_program(tmp_path))
+    assert run.exit_code == EXIT_ABORTED
+    assert run.report["fault"] == "node_error: RuntimeError: power source crashed"
+    assert run.report["fault_at_s"] == pytest.approx(1.501, abs=1e-9)
     assert ARC_MODES[run.of("ArcCommand")[-1][1]["ArcCmd_Mode"]] == "OFF"
 
 

@@ -2,10 +2,12 @@
 
 ``weldemu run`` builds one :class:`Cell` for one program, ``weldemu serve``
 one for a whole session of runs; both get their controllers from
-:meth:`Cell.controller`. On the embedded default (python-can's ``virtual``
-interface) the cell opens a private channel and a second bus object for
-the emulated nodes, stepped in lockstep by the controller; with
-``no_nodes`` the nodes run elsewhere on a real bus (``weldemu nodes``).
+:meth:`Cell.controller`. On an in-process bus (the default
+``weldemu-lockstep``, ``canbus.lockstep``, or python-can's ``virtual``) the
+cell opens a private channel and a second bus object for the emulated
+nodes, whose runner the controller's clock hands every tick to
+(``TickClock.hand_off``); with ``no_nodes`` the nodes run elsewhere on a
+real bus (``weldemu nodes``).
 """
 from __future__ import annotations
 
@@ -14,7 +16,7 @@ import dataclasses
 import os
 from collections.abc import Sequence
 
-from canbus.bus import DEFAULT_CHANNELS, bus_from_args, open_bus
+from canbus.bus import DEFAULT_CHANNELS, IN_PROCESS_INTERFACES, bus_from_args, configured_interface, open_bus
 from canbus.codec import CellCodec
 from canbus.io import FrameRecorder
 from canbus.nodes.drive import DriveConfig
@@ -46,14 +48,14 @@ class Cell:
     def __init__(self, args: argparse.Namespace, *, no_nodes: bool = False, inject: Sequence[str] = (),
                  log_path: str | None = None, feedback_timeout_s: float = 0.05,
                  heartbeat_timeout_s: float = HEARTBEAT_TIMEOUT_S) -> None:
-        interface = args.interface or "virtual"
-        virtual = interface == "virtual"
-        if no_nodes and virtual:
-            raise UserError("--no-nodes: the virtual bus is in-process; give --interface socketcan (or another) "
+        interface = args.interface = args.interface or configured_interface()
+        in_process = interface in IN_PROCESS_INTERFACES
+        if no_nodes and in_process:
+            raise UserError(f"--no-nodes: the {interface} bus is in-process; give --interface socketcan (or another) "
                             "to reach nodes running elsewhere")
         if no_nodes and inject:
             raise UserError("--inject: acts on in-process nodes; pass it to weldemu nodes instead")
-        if virtual and args.channel is None:
+        if in_process and args.channel is None:
             args.channel = f"weldemu-{os.getpid()}"     # a private in-process bus
         self.codec = CellCodec()
         self.no_nodes = no_nodes
@@ -63,13 +65,14 @@ class Cell:
         self._faults = parse_faults(inject)
         self.bus = bus_from_args(args)
         self.node_bus = None
+        self.runner: LockstepRunner | None = None     # the in-process nodes of the current controller
         self.recorder: FrameRecorder | None = None
         self._current: Controller | None = None
         self._log_error: str | None = None
         self._log_path = log_path
         try:
             if not no_nodes:
-                self.node_bus = open_bus(args.interface, args.channel, fd=args.fd) if virtual else bus_from_args(args)
+                self.node_bus = open_bus(interface, args.channel, fd=args.fd) if in_process else bus_from_args(args)
         except BaseException:
             self.close()
             raise
@@ -78,15 +81,19 @@ class Cell:
         return self._current.now_s() if self._current is not None else 0.0
 
     def controller(self, plan: FlightPlan, clock: TickClock, *, lockstep: bool) -> Controller:
-        """A controller for ``plan`` on this cell; in-process nodes are built fresh at the plan's home."""
-        runner = None
+        """A controller for ``plan`` on this cell, ticking on ``clock``. In-process nodes are built fresh
+        at the plan's home, and ``clock`` hands each tick to their runner (:attr:`runner`), which
+        delivers the tick's frames to them and sends their answers."""
+        self.runner = None
         if self.node_bus is not None:
-            runner = LockstepRunner(self.node_bus, nodes_for(plan, self.codec, self._faults))
+            self.runner = LockstepRunner(self.node_bus, nodes_for(plan, self.codec, self._faults))
+        clock.hand_off = None if self.runner is None else self.runner.step
         if self._log_path and self.recorder is None and self._log_error is None:
             # Opened once the nodes are built: a refused injection leaves no log file behind.
-            self.recorder = FrameRecorder(self._log_path, clock=self._log_time, deferred=True)
+            self.recorder = FrameRecorder(self._log_path, clock=self._log_time, deferred=True,
+                                          channel=self.channel_name)
         recorder = self.recorder if self.recorder is not None and self.recorder.error is None else None
-        ctrl = Controller(plan, self.bus, clock, codec=self.codec, nodes=runner, recorder=recorder,
+        ctrl = Controller(plan, self.bus, clock, codec=self.codec, recorder=recorder,
                           lockstep=lockstep, feedback_timeout_s=self.feedback_timeout_s,
                           channel_name=self.channel_name, heartbeat_timeout_s=self.heartbeat_timeout_s)
         self._current = ctrl

@@ -38,7 +38,7 @@ from collections.abc import Sequence
 import can
 
 from canbus import ids
-from canbus.codec import CellFrame, FrameRejected
+from canbus.codec import FrameRejected, fd_frame
 from canbus.crc import data_id_crc
 from canbus.ids import Ctrl, Status
 from canbus.nodes.base import CanNode
@@ -181,7 +181,7 @@ class DriveBank:
         payloads = self.core.sync(counter)
         if payloads is None:
             return False
-        self._feedback = feedback = list(map(CellFrame.fd, self._df_ids, payloads, self._df_timestamps))
+        self._feedback = feedback = list(map(fd_frame, self._df_ids, payloads, self._df_timestamps))
         self._pending += feedback
         self._sync_s = now_s
         self._due_s = min(due_s(now_s + self._sync_timeout_s), due_s(now_s + self._setpoint_timeout_s))

@@ -1,6 +1,7 @@
-"""A scripted controller for exercising nodes in lockstep on python-can's virtual bus.
+"""A scripted controller for exercising nodes in lockstep on the in-process bus.
 
-``LockstepBench`` opens two virtual bus objects on a private channel: the
+``LockstepBench`` opens two bus objects on a private channel of the
+in-process default bus (``canbus.lockstep``): the
 controller side (``controller_bus``) and the nodes' side, stepped by a
 ``LockstepRunner``. A test or example queues controller frames with the
 helpers (they fill counters and CRCs through the codec), then calls
@@ -15,7 +16,7 @@ from collections.abc import Sequence
 import can
 
 from canbus import ids
-from canbus.bus import open_bus
+from canbus.bus import LOCKSTEP_INTERFACE, open_bus
 from canbus.codec import CellCodec
 from canbus.crc import next_counter
 from canbus.nodes.base import CanNode
@@ -32,9 +33,9 @@ class LockstepBench:
         self.nodes = tuple(nodes)
         self.cycle_s = cycle_s
         channel = f"weldemu-bench-{next(_channels)}"
-        self.controller_bus = open_bus("virtual", channel)
+        self.controller_bus = open_bus(LOCKSTEP_INTERFACE, channel)
         # Unfiltered: the tests feed nodes malformed and foreign frames to exercise their own checks.
-        self.runner = LockstepRunner(open_bus("virtual", channel), self.nodes, filtered=False)
+        self.runner = LockstepRunner(open_bus(LOCKSTEP_INTERFACE, channel), self.nodes, filtered=False)
         self.tick = 0
         self.arc_alive = 255
 

@@ -478,7 +478,7 @@ class ConsoleService:
             changes.setdefault("frequency_hz", None)
         threaded = self.weave_check_thread
         if threaded is None:
-            threaded = not (ctrl.lockstep and ctrl.nodes is not None)
+            threaded = not (ctrl.lockstep and not ctrl.awaits_nodes)
         check = self._prepare_check(ctrl, text, changes, previous=None, threaded=threaded)
         if not threaded:
             check.run()
