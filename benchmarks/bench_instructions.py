@@ -1,4 +1,4 @@
-"""Instructions per tick of ``weldemu run`` (lockstep, virtual bus), counted by valgrind: immune to host noise.
+"""Instructions per tick of ``weldemu run`` (lockstep, in-process bus), counted by valgrind: immune to host noise.
 
 Wall-clock figures on this shared VM move by 2-4x from one hour to the next
 (``bench_run.py`` prints the bus floor to show it); a change worth 5 % is
@@ -16,7 +16,7 @@ all of them steady welding (the move home from the two seam ends differs
 by a few ticks):
 
 * loop: instructions per tick of the run (controller, in-process nodes,
-  python-can's virtual bus);
+  the in-process bus, weldemu-lockstep);
 * pre-flight: instructions per tick of the pre-flight dry run.
 
 The four valgrind runs take a few minutes (two at a time). For a side-by-side
@@ -115,7 +115,7 @@ def main() -> int:
     loop_per_tick = (all_long - all_short) / extra_ticks - preflight_per_tick
     print(f"program            {Path(args.program).name}, first seam cut to {short_s:g} s and {long_s:g} s of welding "
           f"({ticks_short} and {ticks_long} ticks)")
-    print(f"loop               {loop_per_tick:,.0f} instructions per tick (controller, nodes, virtual bus)")
+    print(f"loop               {loop_per_tick:,.0f} instructions per tick (controller, nodes, in-process bus)")
     print(f"pre-flight         {preflight_per_tick:,.0f} instructions per tick")
     return 0
 

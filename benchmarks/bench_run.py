@@ -121,7 +121,7 @@ def _recording(steps: list[list], step: Callable) -> Callable:
 
 def _replaying(steps: list[list], bus) -> Callable:
     """A ``LockstepRunner.step`` without nodes: drain ``bus``, send the next recorded step's frames
-    (the bus copies them, so they can be sent again)."""
+    (a sent frame is never changed, so it can be sent again)."""
     replay = iter(steps)
 
     def replaying_step(now_s: float) -> list:

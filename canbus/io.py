@@ -7,7 +7,7 @@ writes a format by hand.
 
 ``FrameRecorder`` logs every frame in both directions: register it on a
 ``can.Notifier`` for the received ones and call ``record_sent`` for the
-frames its owner transmits (or open a separate tap bus on the same virtual
+frames its owner transmits (or open a separate tap bus on the same in-process
 channel, which receives everyone's frames). Timestamps come from an
 injectable clock, so the controller's lockstep loop can stamp emulated time
 (seconds since its start) instead of the wall clock.

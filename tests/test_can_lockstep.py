@@ -160,3 +160,15 @@ def test_the_frames_of_a_run_are_plain_can_messages(tmp_path):
     assert {type(msg) for msg in frames} == {can.Message}
     frame_ids = {msg.arbitration_id for msg in frames}
     assert {0x080, 0x281, 0x181, 0x182, 0x187, 0x188} <= frame_ids    # SYNC, JointSetpoints, ArcCommand, Drive1/6, Wps
+
+
+def test_a_run_logs_the_same_bytes_on_virtual(tmp_path):
+    """``weldemu run --interface virtual`` (python-can's own in-process bus) writes the default's log."""
+    program = write_program(tmp_path, length_mm=5.0)
+    logs = {}
+    for interface in (INTERFACE_NAME, "virtual"):
+        logs[interface] = tmp_path / f"{interface}.log"
+        assert main(["run", str(program), "--quiet", "--interface", interface, "--channel", "lockstep-same-log",
+                     "--log", str(logs[interface])]) == 0
+    frames = logs[INTERFACE_NAME].read_bytes()
+    assert frames.count(b"\n") > 1000 and frames == logs["virtual"].read_bytes()

@@ -2,6 +2,6 @@
 
 ``drive`` (with ``cia402`` and ``servo``), ``wps``, the shared frame plumbing
 (``base``, ``nmt``), fault injection (``faults``) and the runners
-(``runner``: lockstep on the virtual bus, or threads on a real bus).
+(``runner``: lockstep on an in-process bus, or threads on a real bus).
 Conventions and decisions: ``docs/canbus.md``, section "Nodes".
 """

@@ -1,7 +1,8 @@
-"""Run a set of emulated nodes: stepped by the controller's loop, or served on a real bus.
+"""Run a set of emulated nodes: stepped in lockstep in process, or served on a real bus.
 
-* ``LockstepRunner(bus, nodes).step(now_s)``: the controller's loop calls it
-  once per tick with the emulated time. Every frame waiting on ``bus`` is
+* ``LockstepRunner(bus, nodes).step(now_s)``: whoever owns the nodes calls
+  it once per tick with the emulated time (``weldemu run``: the lockstep
+  clock's hand-off, after the controller's send). Every frame waiting on ``bus`` is
   given (``receive``, in arrival order) to every node whose receive
   filters admit it, as on the real bus where each node has its own socket
   with the filters of ``canbus.bus.receive_filters`` (``filtered=False``:

@@ -25,7 +25,7 @@ from weldemu.outputs import check_log_suffix, check_outputs
 from weldemu.signals import stop_signals
 from weldemu.timeout_flags import add_timeout_arguments, timeouts_s
 
-HELP = "run a weld program: pre-flight, then the 1 kHz loop on the bus (virtual bus and in-process nodes by default)"
+HELP = "run a weld program: pre-flight, then the 1 kHz loop on the bus (in-process bus and nodes by default)"
 EXIT_ABORTED = 3
 
 
