@@ -125,7 +125,8 @@ class Controller:
     """See the module docstring."""
 
     def __init__(self, plan: FlightPlan, bus: can.BusABC, clock: TickClock, *, codec: CellCodec | None = None,
-                 recorder: FrameRecorder | None = None, lockstep: bool = True, feedback_timeout_s: float = DEAD_NODE_TIMEOUT_S,
+                 recorder: FrameRecorder | None = None, lockstep: bool = True,
+                 feedback_timeout_s: float = DEAD_NODE_TIMEOUT_S,
                  channel_name: str | None = None, heartbeat_timeout_s: float = HEARTBEAT_TIMEOUT_S) -> None:
         self.plan = plan
         self.bus = bus

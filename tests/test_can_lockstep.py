@@ -97,7 +97,8 @@ def test_a_frame_reaches_every_receiver_as_sent_and_the_sender_only_as_a_copy():
         sender.send(msg)
         assert all(bus.recv(timeout=0) is msg for bus in receivers)       # no copy per receiver
         own = sender.recv(timeout=0)
-        assert own is not msg and own.equals(msg, timestamp_delta=0.0, check_direction=False) and not own.is_rx and msg.is_rx
+        assert own is not msg and own.equals(msg, timestamp_delta=0.0, check_direction=False)
+        assert not own.is_rx and msg.is_rx
         assert all(bus.recv(timeout=0) is None for bus in (sender, *receivers))
     finally:
         for bus in (sender, *receivers):

@@ -211,7 +211,8 @@ def test_a_worker_check_that_missed_its_cycle_is_redone_further_ahead(tmp_path):
         first = cell.service.check_thread
         first.join()
         for _ in range(1100):               # the loop passes the boundary the check was for (2 Hz: 500 ticks)
-            cell.ctrl.tick()
+            cell.ctrl.tick()                # without the console's poll; the clock's hand-off steps the nodes
+            cell.ctrl.clock.wait_next()
         cell.step()                          # sees the late result: a new check, further ahead
         second = cell.service.check_thread
         assert second is not None and second is not first
