@@ -35,6 +35,8 @@ class PassJob:
     stitches: tuple[StitchSpan, ...]
     weave_phase_continuous: bool
     interpass_wait_s: float
+    skipped_stitch: StitchSpan | None = None     # the remainder at the seam end left unwelded (the layout's)
+    skipped_reason: str = ""
 
     @property
     def label(self) -> str:
@@ -96,9 +98,10 @@ def plan_passes(program: Program) -> tuple[PassJob, ...]:
     jobs: list[PassJob] = []
     for seam_index, seam_spec in enumerate(program.seams):
         seam = seam_spec.geometry()
-        stitches = seam_spec.stitch.spans(seam.length_mm, f"seam[{seam_index}].stitch")
+        layout = seam_spec.stitch.layout(seam.length_mm, f"seam[{seam_index}].stitch")
         wait_s = seam_spec.multipass.interpass_wait_s if seam_spec.multipass else 0.0
         for settings in program.passes(seam_index):
-            jobs.append(PassJob(len(jobs) + 1, seam_index, seam_spec.name, seam, settings, stitches,
-                                seam_spec.stitch.weave_phase_continuous, wait_s))
+            jobs.append(PassJob(len(jobs) + 1, seam_index, seam_spec.name, seam, settings, layout.spans,
+                                seam_spec.stitch.weave_phase_continuous, wait_s, layout.skipped,
+                                layout.skipped_reason))
     return tuple(jobs)

@@ -71,6 +71,14 @@ class FlightPlan:
     def weld_ticks(self) -> int:
         return sum(len(p.s_mm) for p in self.passes)
 
+    @property
+    def skipped_stitches(self) -> list[dict[str, object]]:
+        """The stitch remainders left unwelded, one entry per seam (the run report's ``skipped_stitches``)."""
+        seams = {p.job.seam_index: p.job for p in self.passes if p.job.skipped_stitch is not None}
+        return [{"seam": job.seam_name, "start_mm": round(job.skipped_stitch.start_mm, 6),
+                 "length_mm": round(job.skipped_stitch.length_mm, 6), "reason": job.skipped_reason}
+                for _, job in sorted(seams.items())]
+
 
 class NominalPowerSource:
     """Ideal arc feedback for the dry run (see the module docstring)."""

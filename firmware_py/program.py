@@ -38,9 +38,9 @@ from firmware_py.pattern.params import WeaveParams
 from firmware_py.pattern.sinlut import MathTrig
 from firmware_py.pattern.waveforms import build_shape
 from firmware_py.pattern.seam import Seam, TeachPoint, TrapezoidMove
-from firmware_py.pattern.stitch import (ArcLossPolicy, ArcSettings, CraterSettings, MotionSettings,
-                                        StitchSection, StitchSequencer, StitchSpan, continuous,
-                                        layout_stitches, validate_sections, validate_travel_speed)
+from firmware_py.pattern.stitch import (REMAINDER_MODES, ArcLossPolicy, ArcSettings, CraterSettings,
+                                        MotionSettings, StitchLayout, StitchSection, StitchSequencer, StitchSpan,
+                                        continuous, layout_stitches, validate_sections, validate_travel_speed)
 from weldemu.errors import UserError
 
 GROOVES = ("v", "fillet")
@@ -212,8 +212,9 @@ class StitchSpec:
 
     sections: tuple[StitchSection, ...] | None = None
     weave_phase_continuous: bool = False
+    remainder: str = "weld"         # the shortened last stitch: weld | skip | error (layout_stitches)
 
-    def spans(self, seam_length_mm: float, prefix: str = "stitch") -> tuple[StitchSpan, ...]:
+    def layout(self, seam_length_mm: float, prefix: str = "stitch") -> StitchLayout:
         """The stitch layout; refuses, before laying it out, one of more than ``STITCHES_MAX`` stitches."""
         sections = self.sections or continuous(seam_length_mm)
         fixed = sum(sec.count or 0 for sec in sections)
@@ -224,7 +225,7 @@ class StitchSpec:
             raise UserError(f"{path}.pitch_mm: {last.length_mm:g} mm stitches every {last.pitch_mm:g} mm make "
                             f"about {fixed + fill} stitches along the {seam_length_mm:g} mm seam, above the "
                             f"{STITCHES_MAX} a seam may have; raise {path}.pitch_mm")
-        return layout_stitches(seam_length_mm, sections, prefix)
+        return layout_stitches(seam_length_mm, sections, prefix, self.remainder)
 
 
 def _read_section(path: str, value: Any) -> StitchSection:
@@ -241,8 +242,12 @@ def _read_section(path: str, value: Any) -> StitchSection:
 
 
 def _read_stitch(path: str, value: Any) -> StitchSpec:
-    t = _table(path, value, ("length_mm", "pitch_mm", "gap_mm", "count", "section", "weave_phase_continuous"))
+    t = _table(path, value, ("length_mm", "pitch_mm", "gap_mm", "count", "section", "weave_phase_continuous",
+                             "remainder"))
     cont = as_bool(f"{path}.weave_phase_continuous", t["weave_phase_continuous"]) if "weave_phase_continuous" in t else False
+    remainder = as_str(f"{path}.remainder", t.get("remainder", "weld"))
+    if remainder not in REMAINDER_MODES:
+        raise UserError(f"{path}.remainder: must be one of {'|'.join(REMAINDER_MODES)}, got {shown(remainder)}")
     single = {k: v for k, v in t.items() if k in ("length_mm", "pitch_mm", "gap_mm", "count")}
     if "section" in t:
         if single:
@@ -254,9 +259,9 @@ def _read_stitch(path: str, value: Any) -> StitchSpec:
     elif single:
         sections = (_read_section(path, single),)
     else:
-        return StitchSpec(None, cont)
+        return StitchSpec(None, cont, remainder)
     validate_sections(sections, path)
-    return StitchSpec(sections, cont)
+    return StitchSpec(sections, cont, remainder)
 
 
 @dataclass(frozen=True)
@@ -481,7 +486,7 @@ def parse_program(source_text: str | Mapping[str, Any], source: str = "program")
                                     f"matches no bead of the {beads[-1].layer}-layer plan")
         else:
             passes += 1
-        spans = seam.stitch.spans(seam.geometry().length_mm, f"seam[{i}].stitch")
+        spans = seam.stitch.layout(seam.geometry().length_mm, f"seam[{i}].stitch").spans
         runs = program.passes(i)
         moves = SeamMoves.of(spans, crater, motion)
         for speed in sorted({run.travel_speed_mm_s for run in runs}):     # the ramp-down length at each speed

@@ -13,7 +13,7 @@ import pytest
 from firmware_py.pattern.stitch import (ArcFeedback, ArcLossPolicy, ArcMode, ArcSettings, CraterSettings,
                                         MotionSettings, SequenceFault, StitchSection, StitchSequencer,
                                         StitchSpan, StitchState, continuous, layout_stitches)
-from firmware_py.pattern.stitch import LENGTH_TOL_MM
+from firmware_py.pattern.stitch import LENGTH_TOL_MM, STITCH_REMAINDER_MIN_MM
 from weldemu.errors import UserError
 
 ARC = ArcSettings(current_a=180, voltage_v=22, wire_feed_m_min=6.5, preflow_s=0.3, ignition_timeout_s=1.5,
@@ -30,7 +30,7 @@ def starts(spans):
 
 def test_layout_380mm_distributes_pitch_so_last_stitch_ends_at_seam_end():
     # (380 - 30)/80 = 4.375: 4 gaps give pitch 87.5 (7.5 off), 5 gaps give 70 (10 off) -> 87.5.
-    spans = layout_stitches(380.0, [StitchSection(30.0, 80.0)])
+    spans = layout_stitches(380.0, [StitchSection(30.0, 80.0)]).spans
     assert [s.start_mm for s in spans] == starts([StitchSpan(x, 0) for x in (0, 87.5, 175, 262.5, 350)])
     assert all(s.length_mm == pytest.approx(30.0) for s in spans)
     assert spans[-1].end_mm == 380.0
@@ -38,40 +38,85 @@ def test_layout_380mm_distributes_pitch_so_last_stitch_ends_at_seam_end():
 
 def test_layout_prefers_the_nearer_pitch_denser_side():
     # (400 - 30)/80 = 4.625: 4 gaps -> 92.5 (12.5 off), 5 gaps -> 74 (6 off).
-    spans = layout_stitches(400.0, [StitchSection(30.0, 80.0)])
+    spans = layout_stitches(400.0, [StitchSection(30.0, 80.0)]).spans
     assert [s.start_mm for s in spans] == starts([StitchSpan(x, 0) for x in (0, 74, 148, 222, 296, 370)])
 
 
 def test_layout_exact_fit_keeps_the_programmed_pitch():
-    spans = layout_stitches(350.0, [StitchSection(30.0, 80.0)])
+    spans = layout_stitches(350.0, [StitchSection(30.0, 80.0)]).spans
     assert [s.start_mm for s in spans] == starts([StitchSpan(x, 0) for x in (0, 80, 160, 240, 320)])
 
 
 def test_layout_never_lets_stitches_touch():
     # (100 - 30)/31 = 2.26: 3 gaps would give pitch 23.3 < 30 (overlap) -> 2 gaps, pitch 35.
-    spans = layout_stitches(100.0, [StitchSection(30.0, 31.0)])
+    spans = layout_stitches(100.0, [StitchSection(30.0, 31.0)]).spans
     assert [s.start_mm for s in spans] == starts([StitchSpan(x, 0) for x in (0, 35, 70)])
 
 
 def test_layout_short_seam_and_continuous_seam_are_one_stitch():
-    assert layout_stitches(20.0, [StitchSection(30.0, 80.0)]) == (StitchSpan(0.0, 20.0),)
-    assert layout_stitches(380.0, continuous(380.0)) == (StitchSpan(0.0, 380.0),)
+    assert layout_stitches(20.0, [StitchSection(30.0, 80.0)]).spans == (StitchSpan(0.0, 20.0),)
+    assert layout_stitches(380.0, continuous(380.0)).spans == (StitchSpan(0.0, 380.0),)
 
 
 def test_layout_multi_section():
     # Section 1: 2 x 20 mm every 50 mm -> 0-20, 50-70, next section at 100.
     # Section 2 fills 400 mm with 40 mm stitches near pitch 100: 360/100 = 3.6 -> 4 gaps of 90.
-    spans = layout_stitches(500.0, [StitchSection(20.0, 50.0, 2), StitchSection(40.0, 100.0)])
+    spans = layout_stitches(500.0, [StitchSection(20.0, 50.0, 2), StitchSection(40.0, 100.0)]).spans
     assert [(s.start_mm, s.end_mm) for s in spans] == [
         (0, 20), (50, 70), (100, 140), (190, 230), (280, 320), (370, 410), (460, 500)]
 
 
 def test_layout_explicit_last_count_must_reach_the_seam_end():
-    assert len(layout_stitches(350.0, [StitchSection(30.0, 80.0, 5)])) == 5
+    assert len(layout_stitches(350.0, [StitchSection(30.0, 80.0, 5)]).spans) == 5
     with pytest.raises(UserError, match=r"stitch\.count: 5 stitches end at 350 mm, the seam is 380 mm"):
         layout_stitches(380.0, [StitchSection(30.0, 80.0, 5)])
     with pytest.raises(UserError, match=r"stitch\.section\[0\]\.count: required"):
         layout_stitches(380.0, [StitchSection(30.0, 80.0), StitchSection(30.0, 80.0)])
+
+
+def test_layout_welds_the_remainder_shortened_to_the_seam_end():
+    # 50 mm, 30 mm every 40 mm: two full stitches cannot both end at 50 without touching, so the
+    # pitch stays 40 and the second stitch is the 10 mm left (once refused).
+    layout = layout_stitches(50.0, [StitchSection(30.0, 40.0)])
+    assert layout.spans == (StitchSpan(0.0, 30.0), StitchSpan(40.0, 50.0)) and layout.skipped is None
+
+
+def test_layout_skips_the_remainder_when_asked_or_below_the_minimum():
+    skip = layout_stitches(50.0, [StitchSection(30.0, 40.0)], remainder="skip")
+    assert skip.spans == (StitchSpan(0.0, 30.0),) and skip.skipped == StitchSpan(40.0, 50.0)
+    assert skip.skipped_reason == 'stitch.remainder = "skip"'
+    short = layout_stitches(40.5, [StitchSection(30.0, 40.0)])          # 0.5 mm left, below 1 mm
+    assert short.spans == (StitchSpan(0.0, 30.0),) and short.skipped == StitchSpan(40.0, 40.5)
+    assert short.skipped_reason == "shorter than the 1 mm a remainder must have"
+
+
+def test_layout_remainder_error_refuses_naming_the_key():
+    with pytest.raises(UserError, match=r'^seam\[1\]\.stitch\.remainder: "error", and seam\[1\]\.stitch\'s 30 mm '
+                                        r'stitches every 40 mm leave a 10 mm stitch at the seam end \(50 mm\)'):
+        layout_stitches(50.0, [StitchSection(30.0, 40.0)], "seam[1].stitch", "error")
+    with pytest.raises(UserError, match=r'^stitch\.remainder: "error", .* leave a 20 mm stitch'):
+        layout_stitches(20.0, [StitchSection(30.0, 80.0)], remainder="error")
+    # Full stitches at both ends (the pitch redistributed) leave no remainder to refuse.
+    assert len(layout_stitches(380.0, [StitchSection(30.0, 80.0)], remainder="error").spans) == 5
+
+
+def test_layout_seam_ending_inside_the_last_gap_has_no_remainder():
+    layout = layout_stitches(35.0, [StitchSection(30.0, 40.0)], remainder="error")
+    assert layout.spans == (StitchSpan(0.0, 30.0),) and layout.skipped is None
+
+
+def test_layout_refuses_to_skip_the_only_stitch():
+    with pytest.raises(UserError, match=r"^stitch\.remainder: the only stitch, 20 mm to the seam end, would be "
+                                        r"skipped \(stitch\.remainder = \"skip\"\); nothing is left to weld$"):
+        layout_stitches(20.0, [StitchSection(30.0, 80.0)], remainder="skip")
+    with pytest.raises(UserError, match=r"^stitch\.remainder: the only stitch, 0\.5 mm .* \(shorter than the 1 mm"):
+        layout_stitches(0.5, [StitchSection(30.0, 80.0)])
+
+
+def test_layout_remainder_after_sections():
+    # Section 0: 2 x 10 mm every 20 mm (to 40); the last fills 25 mm with 15 mm every 20: 15 + 5 left.
+    layout = layout_stitches(65.0, [StitchSection(10.0, 20.0, 2), StitchSection(15.0, 20.0)])
+    assert [(s.start_mm, s.end_mm) for s in layout.spans] == [(0, 10), (20, 30), (40, 55), (60, 65)]
 
 
 # ---- sequencer helpers -------------------------------------------------------------------
@@ -178,7 +223,7 @@ def test_ramp_down_rejects_stitches_shorter_than_the_ramp():
 
 
 def test_air_moves_between_stitches_and_weave_flags():
-    spans = layout_stitches(380.0, [StitchSection(30.0, 80.0)])
+    spans = layout_stitches(380.0, [StitchSection(30.0, 80.0)]).spans
     log = run(StitchSequencer(spans, ARC, TIME_CRATER, MOTION, weave_enabled=True))
     air = [c for c in log if c.state is StitchState.AIR_MOVE]
     # 57.5 mm at 150 mm/s, 1000 mm/s^2: 57.5/150 + 0.15 = 0.533333 s -> 534 ticks, 4 air moves.
@@ -309,11 +354,14 @@ from hypothesis import example, given, settings, strategies as st  # noqa: E402
 @example(seam=75.0, length=24.999999999999986, gap=1.0)    # the denser layout's "gaps" would be 1.4e-14 mm
 def test_layout_invariants(seam, length, gap):
     pitch = length + gap
-    if length + LENGTH_TOL_MM < seam <= 2 * length + LENGTH_TOL_MM:   # two stitches cannot have a gap: rejected
-        with pytest.raises(UserError, match=r"stitch\.length_mm: stitches of .* cannot end at the seam end"):
-            layout_stitches(seam, [StitchSection(length, pitch)])
+    if length + LENGTH_TOL_MM < seam <= 2 * length + LENGTH_TOL_MM:   # two full stitches cannot have a gap
+        layout = layout_stitches(seam, [StitchSection(length, pitch)])
+        rest = seam - pitch                      # the programmed pitch kept: the second stitch is cut at the end
+        expected = [0.0, length] + ([pitch, seam] if rest >= STITCH_REMAINDER_MIN_MM else [])
+        assert [x for s in layout.spans for x in (s.start_mm, s.end_mm)] == pytest.approx(expected)
+        assert (layout.skipped is not None) == (LENGTH_TOL_MM < rest < STITCH_REMAINDER_MIN_MM)
         return
-    spans = layout_stitches(seam, [StitchSection(length, pitch)])
+    spans = layout_stitches(seam, [StitchSection(length, pitch)]).spans
     assert spans[0].start_mm == 0.0 and spans[-1].end_mm == pytest.approx(seam)
     assert all(b.start_mm > a.end_mm for a, b in zip(spans, spans[1:]))   # a gap between stitches
     if seam <= length + LENGTH_TOL_MM:

@@ -119,6 +119,10 @@ def test_parse_program_accepts_a_mapping():
     ("[arc.loss]\nmode = \"retry\"", "arc.loss.mode: must be one of abort|restart, got 'retry'"),
     ("[stitch]\nlength_mm = 30\npitch_mm = 20", "stitch.pitch_mm: must exceed length_mm 30 (a gap > 0), got 20"),
     ("[stitch]\nlength_mm = 30", "stitch: give exactly one of pitch_mm (start to start) and gap_mm"),
+    ("[stitch]\nlength_mm = 30\npitch_mm = 40\nremainder = \"cut\"",
+     "stitch.remainder: must be one of weld|skip|error, got 'cut'"),
+    ("[stitch]\nlength_mm = 120\npitch_mm = 150\nremainder = \"error\"",      # 200 mm seam: 50 mm left
+     "seam[0].stitch.remainder: \"error\", and seam[0].stitch's 120 mm stitches every 150 mm leave a 50 mm stitch at the seam end"),
     ("[multipass]\ngroove = \"v\"\nangle_deg = 60\nroot_gap_mm = 2\nbead_width_mm = 8\nlayer_height_mm = 3\n"
      "overlap = 1\nlayers = 4", "multipass.overlap: must be in [0, 1), got 1"),
     ("[multipass]\ngroove = \"v\"\nangle_deg = 60", "multipass.root_gap_mm: required for groove = \"v\""),
@@ -179,7 +183,7 @@ def test_units_are_in_key_names():
 
     unitless = {"name", "builtin", "pattern", "dwell_mode", "mode", "overlap", "layers", "groove", "order",
                 "ignition_retries", "max_restarts", "count", "layer", "index", "wall_side", "l_wall_side",
-                "weave_phase_continuous", "tick_hz", "joint_sign"}
+                "weave_phase_continuous", "tick_hz", "joint_sign", "remainder"}
     suffixes = ("_mm", "_s", "_deg", "_a", "_v", "_m_min", "_hz", "_mm_s", "_mm_s2", "_m")
 
     def leaves(node, path=""):

@@ -32,6 +32,8 @@ from firmware_py.pattern.seam import TrapezoidMove, whole_ticks
 from weldemu.errors import UserError
 
 CRATER_MODES = ("time", "back_step", "ramp_down")
+REMAINDER_MODES = ("weld", "skip", "error")
+STITCH_REMAINDER_MIN_MM = STITCH_LENGTH_MIN_MM   # a shorter remainder is no tack: skipped
 ARC_LOSS_MODES = ("abort", "restart")
 TICK_HZ_RANGE = (250, 4000)
 LENGTH_TOL_MM = 1e-6
@@ -249,17 +251,35 @@ def continuous(seam_length_mm: float) -> tuple[StitchSection, ...]:
     return (StitchSection(seam_length_mm, seam_length_mm, None),)
 
 
+@dataclass(frozen=True)
+class StitchLayout:
+    """The stitches to weld along a seam and the remainder left unwelded, if any.
+
+    ``skipped``: the span at the seam end that ``stitch.remainder`` (or the
+    minimum length of a remainder) leaves unwelded, None when nothing is;
+    ``skipped_reason`` says which.
+    """
+
+    spans: tuple[StitchSpan, ...]
+    skipped: StitchSpan | None = None
+    skipped_reason: str = ""
+
+
 def layout_stitches(seam_length_mm: float, sections: Sequence[StitchSection],
-                    prefix: str = "stitch") -> tuple[StitchSpan, ...]:
-    """Stitch spans along a seam of ``seam_length_mm``; the last ends at the seam end.
+                    prefix: str = "stitch", remainder: str = "weld") -> StitchLayout:
+    """Stitch spans along a seam of ``seam_length_mm``; the last ends at the seam end where it can.
 
     Sections are laid from the seam start; a section with a count occupies
     count·pitch (its last gap leads into the next section). The last section
     fills the remaining length R from its start s0 with stitches of length
-    l: if R <= l one stitch [s0, L] (a shorter last stitch); otherwise
-    n stitches at pitch p' = (R - l)/(n - 1), the first at s0 and the last
-    ending exactly at L, with n - 1 = floor or ceil of (R - l)/p, whichever
-    gives p' nearer the programmed pitch (ties: the denser) and a gap > 0.
+    l: if R > 2l, n stitches at pitch p' = (R - l)/(n - 1), the first at s0
+    and the last ending exactly at L, with n - 1 = floor or ceil of
+    (R - l)/p, whichever gives p' nearer the programmed pitch (ties: the
+    denser) and a gap > 0. Otherwise (R < l, or l < R <= 2l where two full
+    stitches cannot both fit with a gap) the stitches keep the programmed
+    pitch and the last one, shortened to the seam end, is the remainder:
+    ``remainder`` "weld" welds it (skipped when shorter than
+    ``STITCH_REMAINDER_MIN_MM``), "skip" leaves it, "error" refuses it.
     A last section with an explicit count must end exactly at the seam end.
     """
     spans: list[StitchSpan] = []
@@ -281,20 +301,38 @@ def layout_stitches(seam_length_mm: float, sections: Sequence[StitchSection],
         remaining = seam_length_mm - s0
         if remaining <= LENGTH_TOL_MM:
             raise UserError(f"{path}: starts at {s0:g} mm, at or beyond the seam end {seam_length_mm:g} mm")
-        if remaining <= sec.length_mm + LENGTH_TOL_MM:
+        if abs(remaining - sec.length_mm) <= LENGTH_TOL_MM:
             spans.append(StitchSpan(s0, seam_length_mm))
             continue
-        ratio = (remaining - sec.length_mm) / sec.pitch_mm
-        candidates = {max(1, math.floor(ratio)), max(1, math.ceil(ratio))}
-        feasible = [m for m in candidates if (remaining - sec.length_mm) / m > sec.length_mm + LENGTH_TOL_MM]
-        if not feasible:
-            raise UserError(f"{path}.length_mm: stitches of {sec.length_mm:g} mm cannot end at the seam end "
-                            f"without touching ({remaining:g} mm left)")
-        gaps = min(feasible, key=lambda m: (abs((remaining - sec.length_mm) / m - sec.pitch_mm), -m))
-        pitch = (remaining - sec.length_mm) / gaps
-        spans.extend(StitchSpan(s0 + i * pitch, s0 + i * pitch + sec.length_mm) for i in range(gaps))
-        spans.append(StitchSpan(seam_length_mm - sec.length_mm, seam_length_mm))
-    return tuple(spans)
+        if remaining > 2.0 * sec.length_mm + LENGTH_TOL_MM:
+            ratio = (remaining - sec.length_mm) / sec.pitch_mm
+            candidates = {max(1, math.floor(ratio)), max(1, math.ceil(ratio))}
+            feasible = [m for m in candidates if (remaining - sec.length_mm) / m > sec.length_mm + LENGTH_TOL_MM]
+            gaps = min(feasible, key=lambda m: (abs((remaining - sec.length_mm) / m - sec.pitch_mm), -m))
+            pitch = (remaining - sec.length_mm) / gaps
+            spans.extend(StitchSpan(s0 + i * pitch, s0 + i * pitch + sec.length_mm) for i in range(gaps))
+            spans.append(StitchSpan(seam_length_mm - sec.length_mm, seam_length_mm))
+            continue
+        # No full stitch can end at the seam end: programmed pitch, the last stitch is the remainder.
+        if remaining > sec.length_mm:
+            spans.append(StitchSpan(s0, s0 + sec.length_mm))
+            s0 += sec.pitch_mm
+        if seam_length_mm - s0 <= LENGTH_TOL_MM:       # the seam ends inside the last gap
+            break
+        rest = StitchSpan(s0, seam_length_mm)
+        if remainder == "error":
+            raise UserError(f"{prefix}.remainder: \"error\", and {path}'s {sec.length_mm:g} mm stitches every "
+                            f"{sec.pitch_mm:g} mm leave a {rest.length_mm:g} mm stitch at the seam end "
+                            f"({seam_length_mm:g} mm); \"weld\" welds it, \"skip\" leaves it unwelded")
+        if remainder == "skip" or rest.length_mm < STITCH_REMAINDER_MIN_MM:
+            why = (f"{prefix}.remainder = \"skip\"" if remainder == "skip"
+                   else f"shorter than the {STITCH_REMAINDER_MIN_MM:g} mm a remainder must have")
+            if not spans:
+                raise UserError(f"{prefix}.remainder: the only stitch, {rest.length_mm:g} mm to the seam end, "
+                                f"would be skipped ({why}); nothing is left to weld")
+            return StitchLayout(tuple(spans), rest, why)
+        spans.append(rest)
+    return StitchLayout(tuple(spans))
 
 
 def validate_sections(sections: Sequence[StitchSection], prefix: str = "stitch") -> None:

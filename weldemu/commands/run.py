@@ -139,6 +139,10 @@ def main(args: argparse.Namespace) -> int:
     _check_flags(args)
     program = load_program(args.program)
     plan = preflight(program)
+    if not args.quiet:
+        for skipped in plan.skipped_stitches:
+            print(f"weldemu run: note: {skipped['seam']}: the {skipped['length_mm']:g} mm from {skipped['start_mm']:g} mm "
+                  f"to the seam end are not welded ({skipped['reason']})", file=sys.stderr)
     tick_s = program.motion.tick_s
     feedback_timeout_s, heartbeat_timeout_s = timeouts_s(args)
     cell = Cell(args, no_nodes=args.no_nodes, inject=args.inject, log_path=args.log,
@@ -169,6 +173,7 @@ def main(args: argparse.Namespace) -> int:
     finally:
         cell.close()
     report = ctrl.report()
+    report["skipped_stitches"] = plan.skipped_stitches
     if report["log_error"] is None:
         report["log_error"] = cell.log_error
     if console is not None:

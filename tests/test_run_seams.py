@@ -1,0 +1,47 @@
+"""Seam geometry end to end: the run's decoded log (python-can reads it, cantools decodes it) through the
+independent forward kinematics of ``dh_fk``, judged against the program's own numbers."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import dh_fk
+from run_log import Run, run_program
+
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+
+
+def welded_spans_mm(run: Run, seam_start_mm: np.ndarray, direction: np.ndarray) -> list[tuple[float, float]]:
+    """(start, end) along the seam of every stitch: from the arc established to the crater command."""
+    t, q = run.setpoints()
+    along = (dh_fk.tcp_mm(q) - seam_start_mm) @ direction
+    changes = run.arc_changes()
+    spans = []
+    for on, _ in (c for c in changes if c[1] == "ARC_ON"):
+        established = next(tt for tt, s in run.of("WpsStatus") if s["Wps_ArcEstablished"] == 1 and tt > on)
+        crater = next(tt for tt, m in changes if m == "CRATER" and tt > on)
+        spans.append((along[np.searchsorted(t, established)], along[np.searchsorted(t, crater)]))
+    return spans
+
+
+def test_stitch_remainder_is_welded_at_its_length(tmp_path):
+    # examples/stitch_remainder.toml: 50 mm along +y from y = -25, 30 mm stitches every 40 mm -> 0-30, 40-50.
+    run = run_program(tmp_path, EXAMPLES / "stitch_remainder.toml")
+    assert run.exit_code == 0 and run.report["stitches"] == 2 and run.report["skipped_stitches"] == []
+    spans = welded_spans_mm(run, np.array([450.0, -25.0, 100.0]), np.array([0.0, 1.0, 0.0]))
+    assert [x for span in spans for x in span] == pytest.approx([0.0, 30.0, 40.0, 50.0], abs=0.5)
+    assert spans[1][1] - spans[1][0] == pytest.approx(10.0, abs=0.5)
+
+
+def test_skipped_remainder_is_not_welded_and_is_reported(tmp_path):
+    text = (EXAMPLES / "stitch_remainder.toml").read_text().replace('remainder = "weld"', 'remainder = "skip"')
+    program = tmp_path / "skip.toml"
+    program.write_text(text)
+    run = run_program(tmp_path, program)
+    assert run.exit_code == 0 and run.report["stitches"] == 1
+    assert run.report["skipped_stitches"] == [{"seam": "remainder", "start_mm": 40.0, "length_mm": 10.0,
+                                               "reason": 'seam[0].stitch.remainder = "skip"'}]
+    spans = welded_spans_mm(run, np.array([450.0, -25.0, 100.0]), np.array([0.0, 1.0, 0.0]))
+    assert [x for span in spans for x in span] == pytest.approx([0.0, 30.0], abs=0.5)
