@@ -65,8 +65,6 @@ def test_circular_start_step_is_reported():
     (dict(pattern="sine", amplitude_mm=2.0, pitch_mm=1.0), SPEED, r"^weave\.pitch_mm: must be in \[1\.4, 100\]"),
     (dict(pattern="sine", amplitude_mm=2.0, frequency_hz=1.0), 0.0, r"^motion\.travel_speed_mm_s: must be > 0"),
     (dict(pattern="sine", amplitude_mm=-1.0, frequency_hz=1.0), SPEED, r"^weave\.amplitude_mm: must be in \(0, 20\], got -1$"),
-    (dict(pattern="trapezoid", frequency_hz=2.0, dwell_left_s=0.3, dwell_right_s=0.3), SPEED,
-     r"^weave\.dwell_left_s: trapezoid plateaus .* = 0\.6 s must be shorter than the cycle 0\.5 s$"),
     (dict(pattern="l_type", frequency_hz=1.0, l_wall_vector=(1.0, 0.0, 0.0), l_floor_vector=(0.0, 1.0, 0.0)), SPEED,
      r"^weave\.l_wall_vector: \[1\.0, 0\.0, 0\.0\] is parallel to the travel direction"),
 ])
@@ -81,14 +79,27 @@ def test_lateral_speed_limit():
                 SPEED, TICK_S, max_lateral_speed_mm_s=20.0)
 
 
-def test_trapezoid_plateaus_reported_as_dwell_inside_the_cycle():
-    r = _preview(length_mm=50.0, pattern="trapezoid", amplitude_mm=2.0, frequency_hz=1.0, dwell_left_s=0.2,
-                 dwell_right_s=0.1)
-    assert r.dwell_s["dwell_left"] == pytest.approx(0.2, abs=TICK_S)
-    assert r.dwell_s["dwell_right"] == pytest.approx(0.1, abs=TICK_S)
-    assert r.cycle_s == pytest.approx(1.0, abs=TICK_S)          # the period includes the plateaus
+@pytest.mark.parametrize("mode", ["weave_stop", "robot_stop"])
+def test_trapezoid_dwells_hold_the_phase_and_add_to_the_period(mode):
+    # Seed section 4: in DWELL the phase stops at pi/2 or 3 pi/2 for the dwell time, so the cycle is
+    # 1/f + dwell_left + dwell_right; robot_stop holds the TCP, so a cycle covers v/f of seam instead of
+    # v (1/f + dwells). The strokes between the flats are the triangle's: 2A in 1/(2f).
+    a, f, dl, dr = 2.0, 1.0, 0.2, 0.1
+    r = _preview(length_mm=50.0, pattern="trapezoid", amplitude_mm=a, frequency_hz=f, dwell_left_s=dl,
+                 dwell_right_s=dr, dwell_mode=mode)
+    assert r.dwell_s["dwell_left"] == pytest.approx(dl, abs=TICK_S)
+    assert r.dwell_s["dwell_right"] == pytest.approx(dr, abs=TICK_S)
+    assert r.cycle_s == pytest.approx(1 / f + dl + dr, abs=TICK_S)
+    assert r.cycle_length_mm == pytest.approx(SPEED / f if mode == "robot_stop" else SPEED * (1 / f + dl + dr), abs=0.01)
     left = np.array([s.value == "dwell_left" for s in r.states])
-    assert np.allclose(r.offset_mm[left, 1], 2.0)
+    right = np.array([s.value == "dwell_right" for s in r.states])
+    assert np.allclose(r.offset_mm[left, 1], a) and np.allclose(r.offset_mm[right, 1], -a)
+    moving = ~(left | right)
+    lateral_speed = np.abs(np.diff(r.offset_mm[:, 1]))[moving[1:] & moving[:-1]] / TICK_S
+    assert np.percentile(lateral_speed, 75) == pytest.approx(2 * a * 2 * f, rel=0.02)   # the cruise speed 4Af
+    if mode == "robot_stop":
+        carrier_speed = np.linalg.norm(np.diff(r.carrier_mm, axis=0), axis=1) / TICK_S
+        assert np.all(carrier_speed[(left | right)[1:] & (left | right)[:-1]] == 0.0)
 
 
 def test_circular_torch_speed_along_the_seam_varies_by_r_omega():

@@ -55,36 +55,16 @@ def test_figure8_gerono(a_long, expected):
     assert x ** 4 == pytest.approx(x ** 2 - y ** 2, abs=1e-12)
 
 
-def test_trapezoid_plateaus_last_their_dwell_share_of_the_cycle():
-    a, f = 2.0, 1.0
-    shape = _shape(pattern="trapezoid", amplitude_mm=a, frequency_hz=f, dwell_left_s=0.2, dwell_right_s=0.1,
-                   max_lateral_accel_mm_s2=SHARP)
-    phases = np.linspace(0, 2 * math.pi, 100_001)[:-1]
-    u = np.array([shape.coeffs(float(p))[0] for p in phases])
-    assert np.mean(np.abs(u - a) < 1e-9) == pytest.approx(0.2 * f, abs=1e-4)
-    assert np.mean(np.abs(u + a) < 1e-9) == pytest.approx(0.1 * f, abs=1e-4)
-    assert shape.coeffs(0.0)[0] == pytest.approx(0.0, abs=1e-9)
-    # Ramps: 2A over half of the remaining 0.7 cycle, i.e. slope 2A / 0.35 per cycle
-    # (the 1e-3 allows for the short blends, whose cruise is faster by 1/(1 - beta)).
-    slope = (shape.coeffs(0.01)[0] - shape.coeffs(-0.01)[0]) / 0.02
-    assert slope == pytest.approx(2 * a / (0.35 * 2 * math.pi), rel=1e-3)
-
-
-def test_trapezoid_with_centre_plateau():
-    shape = _shape(pattern="trapezoid", amplitude_mm=2.0, frequency_hz=1.0, dwell_center_s=0.05,
-                   max_lateral_accel_mm_s2=SHARP)
-    phases = np.linspace(0, 2 * math.pi, 100_001)[:-1]
-    u = np.array([shape.coeffs(float(p))[0] for p in phases])
-    assert np.mean(np.abs(u) < 1e-9) == pytest.approx(2 * 0.05, abs=1e-4)
-    assert shape.coeffs(0.0)[0] == 0.0
-
-
-def test_trapezoid_plateaus_that_do_not_fit_are_rejected():
-    with pytest.raises(UserError, match=r"weave\.dwell_left_s: trapezoid plateaus .* = 1.1 s must be shorter "
-                                        r"than the cycle 1 s"):
-        _shape(pattern="trapezoid", frequency_hz=1.0, dwell_left_s=0.6, dwell_right_s=0.5)
-    with pytest.raises(UserError, match=r"weave\.dwell_mode: trapezoid plateaus are inside the cycle"):
-        _shape(pattern="trapezoid", frequency_hz=1.0, dwell_mode="robot_stop")
+def test_trapezoid_strokes_are_the_triangle_and_its_plateaus_are_dwell_points():
+    # Seed 3.2.3: a trapezoid is the triangle with flats at +-A "defined by the dwell times" (section 4):
+    # the strokes keep the triangle's phase (2A/pi) asin(sin phi); the flats are where the phase is held.
+    a = 2.0
+    shape = _shape(pattern="trapezoid", amplitude_mm=a, frequency_hz=0.2, dwell_left_s=0.2, dwell_right_s=0.1,
+                   dwell_center_s=0.05, max_lateral_accel_mm_s2=SHARP)
+    assert _coeffs(shape)[:, 0] == pytest.approx(2 * a / math.pi * np.arcsin(np.sin(PHASES)), abs=1e-3)
+    held = {(round(pt.phase_rad, 12), pt.state.value, pt.ticks) for pt in shape.dwell_points}
+    assert held == {(round(math.pi / 2, 12), "dwell_left", 200), (round(3 * math.pi / 2, 12), "dwell_right", 100),
+                    (0.0, "dwell_center", 50), (round(math.pi, 12), "dwell_center", 50)}
 
 
 @pytest.mark.parametrize("side, sign", [("left", 1.0), ("right", -1.0)])

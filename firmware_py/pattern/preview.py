@@ -1,8 +1,8 @@
 """Executability check and preview of a weave on one straight segment.
 
 ``check_executable`` is the part of ``WeaveParams.validate`` that needs the
-shapes: stroke accelerations against ``max_lateral_accel_mm_s2``, trapezoid
-plateaus that must fit in the cycle, dwells on patterns that never rest.
+shapes: stroke accelerations against ``max_lateral_accel_mm_s2`` and dwells
+on patterns that never rest.
 
 ``preview`` runs the real per-tick generator along a straight carrier
 segment at constant speed (holding the carrier when the generator says so)

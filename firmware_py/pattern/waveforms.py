@@ -13,8 +13,8 @@ Formulas (A = amplitude_mm):
 - sine:      W = A sin phi
 - triangle:  0 at 0, +A at pi/2, -A at 3 pi/2, 0 at 2 pi; strokes are
              rest-to-rest moves between the peaks (smoothing.py)
-- trapezoid: triangle strokes with plateaus at +A / -A (and 0 if a centre
-             dwell is set) INSIDE the cycle, each lasting its dwell time
+- trapezoid: the triangle; its plateaus at +A / -A (and 0) are the dwells,
+             which hold the phase and add to the period (seed section 4)
 - circular:  W = R cos phi, T = R sin phi (R = A)
 - figure8:   W = A sin phi, T = A_long sin phi cos phi (Gerono)
 - l_type:    root -> wall end (pi/2) -> root (pi) -> floor end (3 pi/2) -> root
@@ -52,18 +52,13 @@ class Shape(Protocol):
 
     def coeffs(self, phase_rad: float) -> Vec3: ...
 
-    def state_at(self, phase_rad: float) -> WeaveState: ...
-
     def peak_accel_mm_s2(self, omega_rad_s: float) -> float: ...
 
 
 class _Analytic:
-    """Shapes without in-cycle plateaus."""
+    """Shapes given by a formula of the phase."""
 
     basis = Basis.WEAVE
-
-    def state_at(self, phase_rad: float) -> WeaveState:
-        return WeaveState.MOVE
 
 
 class SineShape(_Analytic):
@@ -113,18 +108,17 @@ class Figure8Shape(_Analytic):
 
 @dataclass(frozen=True)
 class Piece:
-    """A rest-to-rest move (or a plateau if p0 == p1) over a phase interval."""
+    """A rest-to-rest move over a phase interval."""
 
     start_rad: float
     length_rad: float
     p0: Vec3
     p1: Vec3
     beta: float
-    state: WeaveState = WeaveState.MOVE      # a trapezoid plateau's dwell state
 
 
 class PiecewiseShape:
-    """Strokes and plateaus; ``origin_rad`` is the phase of the first piece."""
+    """Strokes one after the other; ``origin_rad`` is the phase of the first piece."""
 
     def __init__(self, pieces: tuple[Piece, ...], origin_rad: float,
                  dwell_points: tuple[DwellPoint, ...], basis: Basis = Basis.WEAVE) -> None:
@@ -134,9 +128,6 @@ class PiecewiseShape:
     def _piece(self, phase_rad: float) -> tuple[Piece, float]:
         psi = (phase_rad - self.origin_rad) % TWO_PI
         return self.pieces[max(bisect.bisect_right(self._starts, psi) - 1, 0)], psi
-
-    def state_at(self, phase_rad: float) -> WeaveState:
-        return self._piece(phase_rad)[0].state
 
     def coeffs(self, phase_rad: float) -> Vec3:
         piece, psi = self._piece(phase_rad)
@@ -171,19 +162,13 @@ class _PieceBuilder:
         self.pieces.append(Piece(self.at_rad, length_rad, p0, p1, beta))
         self.at_rad += length_rad
 
-    def hold(self, p: Vec3, length_rad: float, state: WeaveState) -> None:
-        if length_rad > 0.0:
-            self.pieces.append(Piece(self.at_rad, length_rad, p, p, 0.0, state))
-            self.at_rad += length_rad
-
 
 def build_shape(params: WeaveParams, trig: Trig, omega_rad_s: float, tick_s: float,
                 prefix: str = "weave") -> Shape:
     """The shape for ``params`` at the nominal phase rate ``omega_rad_s``.
 
     Raises ``UserError`` when a stroke cannot meet ``max_lateral_accel_mm_s2``
-    or trapezoid plateaus do not fit in the cycle, or a dwell is set on a
-    pattern that never rests there.
+    or a dwell is set on a pattern that never rests there.
     """
     p = params
     rate_field = "pitch_mm" if p.distance_mode else "frequency_hz"
@@ -216,7 +201,7 @@ def build_shape(params: WeaveParams, trig: Trig, omega_rad_s: float, tick_s: flo
         refuse_dwell(("dwell_left_s", "dwell_right_s", "dwell_center_s"),
                      "it moves along travel at the lateral peaks")
         return Figure8Shape(a, p.a_long_mm, trig)
-    if p.pattern == "triangle":
+    if p.pattern in ("triangle", "trapezoid"):     # a trapezoid's plateaus are its dwells (seed 3.2.3, 4)
         if p.dwell_center_s > 0.0:         # rest at the centre too: four strokes
             for p0, p1 in ((left, zero), (zero, right), (right, zero), (zero, left)):
                 builder.move(p0, p1, HALF_PI)
@@ -224,45 +209,12 @@ def build_shape(params: WeaveParams, trig: Trig, omega_rad_s: float, tick_s: flo
             builder.move(left, right, math.pi)
             builder.move(right, left, math.pi)
         return PiecewiseShape(tuple(builder.pieces), HALF_PI, points(*side_dwells))
-    if p.pattern == "trapezoid":
-        return _trapezoid(p, builder, omega_rad_s, left, right, zero, prefix)
     if p.pattern == "l_type":
         return _l_type(p, builder, trig, points(*side_dwells))
     if p.pattern == "custom":
         refuse_dwell(("dwell_left_s", "dwell_right_s", "dwell_center_s"), "use the points' stay_s")
         return _custom(p, builder, tick_s)
     raise UserError(f"{prefix}.pattern: no shape for {p.pattern!r}")
-
-
-def _trapezoid(p: WeaveParams, builder: _PieceBuilder, omega: float,
-               left: Vec3, right: Vec3, zero: Vec3, prefix: str) -> PiecewiseShape:
-    if p.dwell_mode == "robot_stop":
-        raise UserError(f"{prefix}.dwell_mode: trapezoid plateaus are inside the cycle and need "
-                        f"weave_stop; use triangle with robot_stop dwells, got 'robot_stop'")
-    pl, pr, pc = omega * p.dwell_left_s, omega * p.dwell_right_s, omega * p.dwell_center_s
-    strokes = TWO_PI - pl - pr - 2.0 * pc
-    if strokes <= 0.0:
-        total = p.dwell_left_s + p.dwell_right_s + 2.0 * p.dwell_center_s
-        raise UserError(f"{prefix}.dwell_left_s: trapezoid plateaus dwell_left_s + dwell_right_s + "
-                        f"2*dwell_center_s = {total:g} s must be shorter than the cycle {TWO_PI / omega:g} s")
-    builder.hold(left, pl, WeaveState.DWELL_LEFT)
-    if pc > 0.0:
-        m = strokes / 4.0
-        builder.move(left, zero, m)
-        builder.hold(zero, pc, WeaveState.DWELL_CENTER)
-        builder.move(zero, right, m)
-        builder.hold(right, pr, WeaveState.DWELL_RIGHT)
-        builder.move(right, zero, m)
-        builder.hold(zero, pc, WeaveState.DWELL_CENTER)
-        builder.move(zero, left, m)
-        origin = m + 0.5 * pc                 # phi = 0 mid-way in the ascending centre plateau
-    else:
-        m = strokes / 2.0
-        builder.move(left, right, m)
-        builder.hold(right, pr, WeaveState.DWELL_RIGHT)
-        builder.move(right, left, m)
-        origin = 0.5 * m                      # phi = 0 at the ascending zero crossing
-    return PiecewiseShape(tuple(builder.pieces), origin, ())
 
 
 def _l_type(p: WeaveParams, builder: _PieceBuilder, trig: Trig,

@@ -178,8 +178,7 @@ class WeaveGenerator:
         self._offset(cfg, tangent, tool_z, out.offset_mm)
         if self._ramp_from is not None:
             self._blend(tangent, tool_z, out.offset_mm)
-        state = machine.state
-        out.state = cfg.shape.state_at(machine.phase_rad) if state is WeaveState.MOVE else state
+        out.state = machine.state
         out.travel_scale = machine.moving_fraction if cfg.robot_stop else 1.0
         out.phase_rad, out.cycles = machine.phase_rad, machine.cycles
         return out

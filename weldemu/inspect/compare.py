@@ -7,7 +7,7 @@ Expectations from the program (docs/pattern.md conventions):
   compared (its lateral extent depends on the legs and the wall side).
 - Cycle period: 1/f (or pitch/v in distance mode) plus every dwell of the
   cycle (left + right + 2·centre + custom stays), each a whole number of
-  ticks (``floor(d/dt + 0.5)``); trapezoid plateaus lie inside 1/f.
+  ticks (``floor(d/dt + 0.5)``); a trapezoid's plateaus are its dwells.
 - Dwells: ``dwell_left_s``, ``dwell_right_s`` rounded to ticks (0 without).
 - Travel speed: the pass's ``travel_speed_mm_s``; with ``robot_stop`` dwells
   the carrier stands during them, so the mean is v·(period − dwells)/period.
@@ -64,7 +64,7 @@ def expected_period_s(weave: WeaveParams, travel_speed_mm_s: float, tick_s: floa
     if not weave.enabled:
         return None
     base_s = 1.0 / weave.nominal_frequency_hz(travel_speed_mm_s)
-    return base_s if weave.pattern == "trapezoid" else base_s + _dwell_total_s(weave, tick_s)
+    return base_s + _dwell_total_s(weave, tick_s)
 
 
 def expected_speed_mm_s(weave: WeaveParams, travel_speed_mm_s: float, tick_s: float) -> float:
