@@ -794,16 +794,18 @@ def _read_seam(i: int, value: Any, weave_table: Mapping[str, Any], motion: Motio
     points = []
     for k, row in enumerate(rows):
         q = f"{p}.points[{k}]"
-        pt = _table(q, row, ("pos_mm", "rpy_deg"))
+        pt = _table(q, row, ("pos_mm", "rpy_deg", "via_mm"))
         for key in ("pos_mm", "rpy_deg"):
             if key not in pt:
                 raise UserError(f"{q}.{key}: required (3 numbers)")
         pos, rpy = as_vector(f"{q}.pos_mm", pt["pos_mm"]), as_vector(f"{q}.rpy_deg", pt["rpy_deg"])
-        for axis, v in enumerate(pos):
-            in_range(f"{q}", f"pos_mm[{axis}]", v, -5000.0, 5000.0)
+        via = as_vector(f"{q}.via_mm", pt["via_mm"]) if "via_mm" in pt else None
+        for key, vector in (("pos_mm", pos), ("via_mm", via or ())):
+            for axis, v in enumerate(vector):
+                in_range(f"{q}", f"{key}[{axis}]", v, -5000.0, 5000.0)
         for axis, v in enumerate(rpy):
             in_range(f"{q}", f"rpy_deg[{axis}]", v, -360.0, 360.0)
-        points.append(TeachPoint(pos, rpy))
+        points.append(TeachPoint(pos, rpy, via))
     Seam(points, p)
     merged = dict(weave_table)
     if "weave" in t:

@@ -94,3 +94,76 @@ def test_vectorised_geometry_matches_the_scalar_path():
     frames = seam.groove_frames(s)
     assert np.einsum("nji,njk->nik", frames, frames) == pytest.approx(np.broadcast_to(np.eye(3), (97, 3, 3)))
     assert np.linalg.det(frames) == pytest.approx(np.ones(97))
+
+
+# ---- circular segments (via_mm) ----------------------------------------------------------
+
+def quarter_arc_seam(end_rpy=DOWN):
+    # Quarter circle about [500, 0, 100], radius 50, from +x through 45 deg to +y (counter-clockwise seen from +z),
+    # then 100 mm straight along -x.
+    r = 50.0
+    via = (500.0 + r / math.sqrt(2), r / math.sqrt(2), 100.0)
+    return Seam([TeachPoint((550.0, 0.0, 100.0), DOWN), TeachPoint((500.0, 50.0, 100.0), end_rpy, via),
+                 TeachPoint((400.0, 50.0, 100.0), end_rpy)])
+
+
+def test_arc_length_position_and_tangent_are_the_circles():
+    seam = quarter_arc_seam()
+    r = 50.0
+    assert seam.length_mm == pytest.approx(math.pi * r / 2 + 100.0, rel=1e-12)
+    for phi in np.linspace(0.0, math.pi / 2, 7):
+        s = r * phi
+        assert seam.position_mm(s) == pytest.approx([500.0 + r * math.cos(phi), r * math.sin(phi), 100.0], abs=1e-9)
+        assert seam.tangent(s) == pytest.approx([-math.sin(phi), math.cos(phi), 0.0], abs=1e-12)
+    assert seam.position_mm(math.pi * r / 2 + 30.0) == pytest.approx([470.0, 50.0, 100.0], abs=1e-9)
+    # The groove frame turns with the arc: y (left of travel, the weave's +W) points to the centre.
+    frame = seam.groove_frame(r * math.pi / 4)
+    assert frame[:, 1] == pytest.approx([-math.sqrt(0.5), -math.sqrt(0.5), 0.0], abs=1e-12)
+
+
+def test_arc_orientation_is_slerped_along_the_arc_length():
+    # Yaw 0 -> 90 deg about the vertical: halfway along the arc the tool is at yaw 45 deg.
+    seam = quarter_arc_seam(end_rpy=(180.0, 0.0, 90.0))
+    half = math.pi * 50.0 / 4
+    from firmware_py.transforms import rpy_to_matrix
+    assert seam.rotation(half) == pytest.approx(rpy_to_matrix(np.radians([180.0, 0.0, 45.0])), abs=1e-12)
+
+
+def test_arc_vectorised_geometry_matches_the_scalar_path():
+    seam = quarter_arc_seam(end_rpy=(170.0, 10.0, 60.0))
+    s = np.linspace(-5.0, seam.length_mm + 5.0, 101)
+    assert seam.positions_mm(s) == pytest.approx(np.array([seam.position_mm(x) for x in s]), abs=1e-9)
+    assert seam.tangents(s) == pytest.approx(np.array([seam.tangent(x) for x in s]), abs=1e-12)
+    assert seam.groove_frames(s) == pytest.approx(np.array([seam.groove_frame(x) for x in s]), abs=1e-12)
+
+
+def test_arc_above_a_half_turn_and_the_largest_turn():
+    # Start +x, via -x, end +y: the arc through -x runs clockwise past -y, 270 deg.
+    seam = Seam([TeachPoint((10.0, 0.0, 0.0), DOWN), TeachPoint((0.0, 10.0, 0.0), DOWN, (-10.0, 0.0, 0.0))])
+    assert seam.length_mm == pytest.approx(10.0 * 1.5 * math.pi, rel=1e-12)
+    assert seam.position_mm(10.0 * math.pi / 2) == pytest.approx([0.0, -10.0, 0.0], abs=1e-9)
+    near_full = math.radians(358.0)
+    end = (10.0 * math.cos(near_full), 10.0 * math.sin(near_full), 0.0)
+    assert Seam([TeachPoint((10.0, 0.0, 0.0), DOWN), TeachPoint(end, DOWN, (-10.0, 0.0, 0.0))]).length_mm == \
+        pytest.approx(10.0 * near_full, rel=1e-9)
+    beyond = math.radians(359.5)
+    end = (10.0 * math.cos(beyond), 10.0 * math.sin(beyond), 0.0)
+    with pytest.raises(UserError, match=r"^seam\.points\[1\]\.via_mm: the arc through it turns 359\.5 deg, above "
+                                        r"the 359 deg an arc may turn; split the circle into two arcs$"):
+        Seam([TeachPoint((10.0, 0.0, 0.0), DOWN), TeachPoint(end, DOWN, (-10.0, 0.0, 0.0))])
+
+
+@pytest.mark.parametrize("via, message", [
+    ((20.0, 0.0, 0.0), r"^seam\.points\[1\]\.via_mm: \[20, 0, 0\] is in line with the previous point and pos_mm"),
+    ((40.0, 0.0, 0.0), r"in line with the previous point and pos_mm"),      # beyond the end, still on the line
+    ((0.0, 0.0, 0.0), r"^seam\.points\[1\]\.via_mm: coincides with the previous point"),
+    ((30.0, 0.0, 0.0), r"^seam\.points\[1\]\.via_mm: coincides with pos_mm"),
+])
+def test_collinear_or_coincident_arc_points_are_errors_naming_the_point(via, message):
+    with pytest.raises(UserError, match=message):
+        Seam([TeachPoint((0.0, 0.0, 0.0), DOWN), TeachPoint((30.0, 0.0, 0.0), DOWN, via)])
+
+
+def test_via_on_the_first_point_is_an_error():
+    with pytest.raises(UserError, match=r"^seam\.points\[0\]\.via_mm: the first point starts the seam"):
+        Seam([TeachPoint((0.0, 0.0, 0.0), DOWN, (1.0, 1.0, 0.0)), TeachPoint((30.0, 0.0, 0.0), DOWN)])

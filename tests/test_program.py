@@ -153,6 +153,12 @@ def test_errors_name_the_key_path(extra, message):
     ("[[seam]]\npoints = [ { pos_mm = [450, 0, 100], rpy_deg = [180, 0, 0] }, "
      "{ pos_mm = [450, 0, 100], rpy_deg = [180, 0, 0] } ]", "seam[0].points[1]: coincides with the previous point"),
     ("[[seam]]\npoints = [ { pos_mm = [450, 0, 100] } ]", "seam[0].points[0].rpy_deg: required"),
+    ("[[seam]]\npoints = [ { pos_mm = [450, 0, 100], rpy_deg = [180, 0, 0] }, "
+     "{ pos_mm = [450, 50, 100], rpy_deg = [180, 0, 0], via_mm = [450, 20, 100] } ]",
+     "seam[0].points[1].via_mm: [450, 20, 100] is in line with the previous point and pos_mm"),
+    ("[[seam]]\npoints = [ { pos_mm = [450, 0, 100], rpy_deg = [180, 0, 0] }, "
+     "{ pos_mm = [450, 50, 100], rpy_deg = [180, 0, 0], via_mm = [460, 20, 9000] } ]",
+     "seam[0].points[1].via_mm[2]: must be in [-5000, 5000], got 9000"),
     ("[[seam]]\nspeed = 3\npoints = []", "seam[0].speed: unknown key"),
     (MINIMAL + "weave = { pattern = \"sine\", amplitude_mm = 25, frequency_hz = 1.0 }",
      "seam[0].weave.amplitude_mm: must be in (0, 20], got 25"),

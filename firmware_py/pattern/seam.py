@@ -5,10 +5,12 @@ Conventions
   the program's RPY in degrees with :func:`firmware_py.transforms.rpy_to_matrix`
   (R = Rz·Ry·Rx). ``s_mm`` is the arc length along the polyline from the
   first teach point, 0 <= s <= ``length_mm``.
-- Between two teach points the position is linear in s and the orientation
-  is the geodesic (slerp) between the two teach orientations.
-- Tangent T at s is the direction of the segment containing s; at an inner
-  teach point (a corner) it is the outgoing segment's direction.
+- Between two teach points the position is linear in s, or, when the second
+  point carries ``via_mm``, on the circular arc from the first point through
+  ``via_mm`` to the second (at constant speed in s); the orientation is the
+  geodesic (slerp) between the two teach orientations, in proportion to s.
+- Tangent T at s is the direction of the segment (the arc's tangent) at s; at
+  an inner teach point (a corner) it is the outgoing segment's direction.
 - Groove frame at s (columns x, y, z): x = T; z = "up out of the groove" =
   minus the tool z axis (the torch approach direction A points into the
   work), made orthogonal to T; y = z × x. With the torch pointing down and
@@ -38,15 +40,91 @@ Array = NDArray[np.float64]
 Rows3 = tuple[tuple[float, float, float], ...]     # a 3x3 matrix as rows of plain floats
 
 SEGMENT_MIN_MM = 1e-3       # shorter segments are a teaching mistake, not geometry
+ARC_ANGLE_MAX_DEG = 359.0   # nearer a full turn the end almost meets the start: the circle is ill-defined
+COLLINEAR_SIN_MIN = 1e-6    # sine of the angle at the via point below this: no circle through the three
 PARALLEL_TOL = 1e-6         # |T x A| below this: torch along the travel direction
 
 
 @dataclass(frozen=True)
 class TeachPoint:
-    """One taught pose: position (mm, base frame) and RPY (deg, Rz·Ry·Rx)."""
+    """One taught pose: position (mm, base frame) and RPY (deg, Rz·Ry·Rx).
+
+    ``via_mm``: a point on the circular arc from the previous teach point to
+    this one (no orientation of its own); None for a straight segment.
+    """
 
     pos_mm: tuple[float, float, float]
     rpy_deg: tuple[float, float, float]
+    via_mm: tuple[float, float, float] | None = None
+
+
+@dataclass(frozen=True)
+class Arc:
+    """A circle's arc: position c + r (cos(u θ) e1 + sin(u θ) e2) at the segment fraction u."""
+
+    centre_mm: tuple[float, float, float]
+    radius_mm: float
+    e1: tuple[float, float, float]          # centre -> start, unit
+    e2: tuple[float, float, float]          # the start's direction of travel, unit
+    angle_rad: float
+
+    @staticmethod
+    def through(start_mm: Array, via_mm: Array, end_mm: Array, where: str) -> "Arc":
+        """The arc from ``start_mm`` through ``via_mm`` to ``end_mm``; UserError naming ``where`` if none."""
+        for other, name in ((start_mm, "the previous point"), (end_mm, "pos_mm")):
+            gap = float(np.linalg.norm(via_mm - other))
+            if gap < SEGMENT_MIN_MM:
+                raise UserError(f"{where}: coincides with {name} ({gap:g} mm apart, minimum {SEGMENT_MIN_MM:g} mm)")
+        u, w = via_mm - start_mm, end_mm - via_mm
+        normal = np.cross(u, w)
+        sine = float(np.linalg.norm(normal)) / (float(np.linalg.norm(u)) * float(np.linalg.norm(w)))
+        if sine < COLLINEAR_SIN_MIN:
+            raise UserError(f"{where}: {_shown(via_mm)} is in line with the previous point and pos_mm: "
+                            f"no circle passes through the three")
+        # Circumcentre of (start, via, end) from the start, with chord c = end - start and n = u x w = u x c:
+        # (|c|^2 n x u + |u|^2 c x n) / (2 |n|^2).
+        chord = end_mm - start_mm
+        centre = start_mm + ((float(chord @ chord) * np.cross(normal, u) + float(u @ u) * np.cross(chord, normal))
+                             / (2.0 * float(normal @ normal)))
+        radius = float(np.linalg.norm(start_mm - centre))
+        k = normal / np.linalg.norm(normal)            # start -> via -> end turns positively about k
+        e1 = (start_mm - centre) / radius
+        e2 = np.cross(k, e1)
+        rel = end_mm - centre
+        angle = math.atan2(float(rel @ e2), float(rel @ e1)) % (2.0 * math.pi)
+        if math.degrees(angle) > ARC_ANGLE_MAX_DEG:
+            raise UserError(f"{where}: the arc through it turns {math.degrees(angle):.1f} deg, above the "
+                            f"{ARC_ANGLE_MAX_DEG:g} deg an arc may turn; split the circle into two arcs")
+        return Arc(tuple(centre.tolist()), radius, tuple(e1.tolist()), tuple(e2.tolist()), angle)
+
+    @property
+    def length_mm(self) -> float:
+        return self.radius_mm * self.angle_rad
+
+    def position_floats_mm(self, u: float) -> tuple[float, float, float]:
+        phi = u * self.angle_rad
+        rc, rs = self.radius_mm * math.cos(phi), self.radius_mm * math.sin(phi)
+        (c0, c1, c2), (a0, a1, a2), (b0, b1, b2) = self.centre_mm, self.e1, self.e2
+        return c0 + rc * a0 + rs * b0, c1 + rc * a1 + rs * b1, c2 + rc * a2 + rs * b2
+
+    def tangent_floats(self, u: float) -> tuple[float, float, float]:
+        phi = u * self.angle_rad
+        c, s = math.cos(phi), math.sin(phi)
+        (a0, a1, a2), (b0, b1, b2) = self.e1, self.e2
+        return c * b0 - s * a0, c * b1 - s * a1, c * b2 - s * a2
+
+    def positions_mm(self, u: Array) -> Array:
+        phi = (u * self.angle_rad)[..., None]
+        return (np.array(self.centre_mm) + self.radius_mm * (np.cos(phi) * np.array(self.e1)
+                                                             + np.sin(phi) * np.array(self.e2)))
+
+    def tangents(self, u: Array) -> Array:
+        phi = (u * self.angle_rad)[..., None]
+        return np.cos(phi) * np.array(self.e2) - np.sin(phi) * np.array(self.e1)
+
+
+def _shown(v_mm: Array) -> str:
+    return "[" + ", ".join(f"{x:g}" for x in v_mm) + "]"
 
 
 class Seam:
@@ -64,7 +142,16 @@ class Seam:
             if length < SEGMENT_MIN_MM:
                 raise UserError(f"{prefix}.points[{i + 1}]: coincides with the previous point "
                                 f"(segment {length:g} mm, minimum {SEGMENT_MIN_MM:g} mm)")
-        self._seg_dir = seg / seg_len[:, None]
+        if points[0].via_mm is not None:
+            raise UserError(f"{prefix}.points[0].via_mm: the first point starts the seam; via_mm belongs to "
+                            f"the point that ends an arc")
+        # None for a straight segment.
+        self._arcs = [None if p.via_mm is None else
+                      Arc.through(self._pos[i], np.array(p.via_mm, dtype=float), self._pos[i + 1],
+                                  f"{prefix}.points[{i + 1}].via_mm")
+                      for i, p in enumerate(points[1:])]
+        seg_len = np.array([length if arc is None else arc.length_mm for length, arc in zip(seg_len, self._arcs)])
+        self._seg_dir = seg / np.linalg.norm(seg, axis=1)[:, None]       # chords; an arc's tangent varies
         self._cum_mm = np.concatenate([[0.0], np.cumsum(seg_len)])
         self._cum_list = self._cum_mm.tolist()
         # The same numbers as plain floats for the per-tick path (numpy costs ~1 µs a call).
@@ -78,8 +165,9 @@ class Seam:
         # Segments whose two teach orientations are equal: rotation() is the constant matrix.
         self._seg_turns = [bool(np.any(w)) for w in self._seg_rotvec]
         # (rotation, groove frame) rows of each segment that does not turn: constant along it.
-        self._straight_rows = [None if turns else (rot, self._groove_rows(i, rot))
-                               for i, (rot, turns) in enumerate(zip(self._rot_rows, self._seg_turns))]
+        self._straight_rows = [None if turns or arc is not None else (rot, self._groove_rows(self._dir_rows[i], rot))
+                               for i, (rot, turns, arc) in enumerate(zip(self._rot_rows, self._seg_turns,
+                                                                         self._arcs))]
         self._slerp = Slerp(self._cum_mm, Rotation.from_matrix(self._rot))
         # _locate of the last arc length: a tick asks for the same s several times.
         self._located_s_mm = math.nan
@@ -113,18 +201,33 @@ class Seam:
     def position_floats_mm(self, s_mm: float) -> tuple[float, float, float]:
         """:meth:`position_mm` as plain floats: p_i + u (p_i+1 − p_i) per component."""
         i, u = self._locate(s_mm)
+        arc = self._arcs[i]
+        if arc is not None:
+            return arc.position_floats_mm(u)
         (a0, a1, a2), (b0, b1, b2) = self._pos_rows[i], self._pos_rows[i + 1]
         return a0 + u * (b0 - a0), a1 + u * (b1 - a1), a2 + u * (b2 - a2)
 
     def positions_mm(self, s_mm: ArrayLike) -> Array:
         """Vectorised :meth:`position_mm` for an array of arc lengths, (..., 3)."""
         s = np.clip(np.asarray(s_mm, dtype=float), 0.0, self.length_mm)
-        return np.stack([np.interp(s, self._cum_mm, self._pos[:, k]) for k in range(3)], axis=-1)
+        out = np.stack([np.interp(s, self._cum_mm, self._pos[:, k]) for k in range(3)], axis=-1)
+        return self._on_arcs(s, out, Arc.positions_mm)
+
+    def _on_arcs(self, s: Array, out: Array, of_arc) -> Array:
+        """``out`` with the rows of ``s`` on arc segments replaced by ``of_arc(arc, fraction)``."""
+        flat_s, flat = s.reshape(-1), out.reshape(-1, 3)
+        for i, arc in enumerate(self._arcs):
+            if arc is not None:
+                start, end = self._cum_list[i], self._cum_list[i + 1]
+                on = (flat_s >= start) & ((flat_s < end) | (i == len(self._arcs) - 1))
+                flat[on] = of_arc(arc, (flat_s[on] - start) / (end - start))
+        return flat.reshape(out.shape)
 
     def tangent(self, s_mm: float) -> Array:
         """Unit travel direction T at ``s_mm`` (outgoing segment at a corner)."""
-        i, _ = self._locate(s_mm)
-        return self._seg_dir[i].copy()
+        i, u = self._locate(s_mm)
+        arc = self._arcs[i]
+        return self._seg_dir[i].copy() if arc is None else np.array(arc.tangent_floats(u))
 
     def rotation(self, s_mm: float) -> Array:
         """Tool orientation (3, 3) at ``s_mm``: slerp between the teach points."""
@@ -149,7 +252,7 @@ class Seam:
         """Vectorised :meth:`tangent`, (..., 3)."""
         s = np.clip(np.asarray(s_mm, dtype=float), 0.0, self.length_mm)
         i = np.clip(np.searchsorted(self._cum_mm, s, side="right") - 1, 0, len(self._seg_dir) - 1)
-        return self._seg_dir[i]
+        return self._on_arcs(s, self._seg_dir[i], Arc.tangents)
 
     def groove_frames(self, s_mm: ArrayLike) -> Array:
         """Vectorised :meth:`groove_frame`, (..., 3, 3)."""
@@ -174,16 +277,18 @@ class Seam:
 
     def rotation_and_groove_rows(self, s_mm: float) -> tuple[Rows3, Rows3]:
         """:meth:`rotation_and_groove_frame` as rows of plain floats (the per-tick path)."""
-        i, _ = self._locate(s_mm)
+        i, u = self._locate(s_mm)
         straight = self._straight_rows[i]
         if straight is not None:
             return straight
         rot = self.rotation(s_mm).tolist()
-        return rot, self._groove_rows(i, rot)
+        arc = self._arcs[i]
+        return rot, self._groove_rows(self._dir_rows[i] if arc is None else arc.tangent_floats(u), rot)
 
-    def _groove_rows(self, i: int, rot: Rows3) -> Rows3:
-        """The groove frame of segment ``i`` for tool orientation ``rot`` (see :meth:`rotation_and_groove_frame`)."""
-        x0, x1, x2 = self._dir_rows[i]
+    @staticmethod
+    def _groove_rows(tangent: tuple[float, float, float], rot: Rows3) -> Rows3:
+        """The groove frame at travel direction ``tangent`` for tool orientation ``rot`` (see :meth:`rotation_and_groove_frame`)."""
+        x0, x1, x2 = tangent
         (_, _, a0), (_, _, a1), (_, _, a2) = rot
         for c0, c1, c2 in ((-a0, -a1, -a2), (0.0, 0.0, 1.0), (1.0, 0.0, 0.0)):
             d = c0 * x0 + c1 * x1 + c2 * x2
