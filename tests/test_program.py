@@ -119,6 +119,10 @@ def test_parse_program_accepts_a_mapping():
     ("[arc.loss]\nmode = \"retry\"", "arc.loss.mode: must be one of abort|restart, got 'retry'"),
     ("[stitch]\nlength_mm = 30\npitch_mm = 20", "stitch.pitch_mm: must exceed length_mm 30 (a gap > 0), got 20"),
     ("[stitch]\nlength_mm = 30", "stitch: give exactly one of pitch_mm (start to start) and gap_mm"),
+    ("[stitch]\nlength_mm = 30\npitch_mm = 40\nremainder = \"cut\"",
+     "stitch.remainder: must be one of weld|skip|error, got 'cut'"),
+    ("[stitch]\nlength_mm = 120\npitch_mm = 150\nremainder = \"error\"",      # 200 mm seam: 50 mm left
+     "seam[0].stitch.remainder: \"error\", and seam[0].stitch's 120 mm stitches every 150 mm leave a 50 mm stitch at the seam end"),
     ("[multipass]\ngroove = \"v\"\nangle_deg = 60\nroot_gap_mm = 2\nbead_width_mm = 8\nlayer_height_mm = 3\n"
      "overlap = 1\nlayers = 4", "multipass.overlap: must be in [0, 1), got 1"),
     ("[multipass]\ngroove = \"v\"\nangle_deg = 60", "multipass.root_gap_mm: required for groove = \"v\""),
@@ -149,6 +153,12 @@ def test_errors_name_the_key_path(extra, message):
     ("[[seam]]\npoints = [ { pos_mm = [450, 0, 100], rpy_deg = [180, 0, 0] }, "
      "{ pos_mm = [450, 0, 100], rpy_deg = [180, 0, 0] } ]", "seam[0].points[1]: coincides with the previous point"),
     ("[[seam]]\npoints = [ { pos_mm = [450, 0, 100] } ]", "seam[0].points[0].rpy_deg: required"),
+    ("[[seam]]\npoints = [ { pos_mm = [450, 0, 100], rpy_deg = [180, 0, 0] }, "
+     "{ pos_mm = [450, 50, 100], rpy_deg = [180, 0, 0], via_mm = [450, 20, 100] } ]",
+     "seam[0].points[1].via_mm: [450, 20, 100] is in line with the previous point and pos_mm"),
+    ("[[seam]]\npoints = [ { pos_mm = [450, 0, 100], rpy_deg = [180, 0, 0] }, "
+     "{ pos_mm = [450, 50, 100], rpy_deg = [180, 0, 0], via_mm = [460, 20, 9000] } ]",
+     "seam[0].points[1].via_mm[2]: must be in [-5000, 5000], got 9000"),
     ("[[seam]]\nspeed = 3\npoints = []", "seam[0].speed: unknown key"),
     (MINIMAL + "weave = { pattern = \"sine\", amplitude_mm = 25, frequency_hz = 1.0 }",
      "seam[0].weave.amplitude_mm: must be in (0, 20], got 25"),
@@ -179,7 +189,7 @@ def test_units_are_in_key_names():
 
     unitless = {"name", "builtin", "pattern", "dwell_mode", "mode", "overlap", "layers", "groove", "order",
                 "ignition_retries", "max_restarts", "count", "layer", "index", "wall_side", "l_wall_side",
-                "weave_phase_continuous", "tick_hz", "joint_sign"}
+                "weave_phase_continuous", "tick_hz", "joint_sign", "remainder"}
     suffixes = ("_mm", "_s", "_deg", "_a", "_v", "_m_min", "_hz", "_mm_s", "_mm_s2", "_m")
 
     def leaves(node, path=""):
