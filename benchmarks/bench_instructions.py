@@ -39,9 +39,9 @@ from pathlib import Path
 import numpy as np
 
 import bench_run
+from canbus.errors import UserError
 from firmware_py.preflight import preflight
 from firmware_py.program import parse_program
-from weldemu.errors import UserError
 
 
 def _cut_program(path: str, weld_s: float):

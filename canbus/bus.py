@@ -24,7 +24,7 @@ from cantools.database.can import Database
 
 from canbus import ids
 from canbus.codec import load_database
-from weldemu.errors import UserError
+from canbus.errors import UserError
 
 DEFAULT_INTERFACE = "virtual"
 DEFAULT_CHANNELS = {"virtual": "weldcell", "socketcan": "vcan0"}

@@ -51,8 +51,8 @@ from cantools.database.namedsignalvalue import NamedSignalValue
 
 from canbus import ids
 from canbus.crc import Reject, Rejection, payload_crc, with_payload_crc
+from canbus.errors import UserError
 from canbus.packer import LinearPacker, SignalPacker, TupleUnpacker, accepted_range, payload_codec
-from weldemu.errors import UserError
 
 try:
     from canbus import _frame as _c_frame

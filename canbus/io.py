@@ -20,7 +20,7 @@ from pathlib import Path
 
 import can
 
-from weldemu.errors import UserError
+from canbus.errors import UserError
 
 
 class FrameRecorder(can.Listener):

@@ -21,11 +21,11 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from canbus.errors import UserError
 from firmware_py.job import PassJob, plan_passes
 from firmware_py.kinematics import DHRobot, UnreachablePoseError
 from firmware_py.pattern.stitch import ArcFeedback, ArcMode, StitchState
 from firmware_py.program import MAX_PASS_TICKS, Program
-from weldemu.errors import UserError
 
 Array = NDArray[np.float64]
 

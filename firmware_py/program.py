@@ -31,6 +31,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from canbus.errors import UserError
 from firmware_py.pattern.multipass import ORDERS, BeadPass, Fillet, VGroove, plan_fillet, plan_v_groove
 from firmware_py.pattern.checks import (WIRE_FEED_MIN_M_MIN, as_bool, as_float, as_floats, as_int, as_name, as_str,
                                         as_vector, in_range, shown, shown_key, signal_range)
@@ -41,7 +42,6 @@ from firmware_py.pattern.seam import Seam, TeachPoint, TrapezoidMove
 from firmware_py.pattern.stitch import (ArcLossPolicy, ArcSettings, CraterSettings, MotionSettings,
                                         StitchSection, StitchSequencer, StitchSpan, continuous,
                                         layout_stitches, validate_sections, validate_travel_speed)
-from weldemu.errors import UserError
 
 GROOVES = ("v", "fillet")
 V_REQUIRED = ("angle_deg", "root_gap_mm", "bead_width_mm", "layer_height_mm", "overlap", "layers")

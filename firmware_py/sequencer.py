@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 
 from numpy.typing import ArrayLike
 
+from canbus.errors import UserError
 from canbus.ids import CTRL_ENABLE_OPERATION, CTRL_QUICK_STOP, CTRL_SHUTDOWN, CTRL_SWITCH_ON, Status
 from firmware_py.job import PassRuntime
 from firmware_py.kinematics import UnreachablePoseError
@@ -28,7 +29,6 @@ from firmware_py.motion import JointMove
 from firmware_py.pattern.params import WeaveParams
 from firmware_py.pattern.stitch import ArcFeedback, ArcMode, StitchCommand, StitchSequencer, StitchState
 from firmware_py.preflight import FlightPlan
-from weldemu.errors import UserError
 
 ENABLE_TIMEOUT_S = 1.0
 BOOT_TIMEOUT_S = 2.0             # > 1 heartbeat period of nodes already running

@@ -9,7 +9,7 @@ import pytest
 
 from canbus.bus import add_bus_arguments, bus_from_args, drive_node, open_bus, receive_filters
 from canbus.codec import CellCodec
-from weldemu.errors import UserError
+from canbus.errors import UserError
 
 CODEC = CellCodec()
 

@@ -8,8 +8,8 @@ import pytest
 
 from canbus.bus import open_bus
 from canbus.codec import CellCodec
+from canbus.errors import UserError
 from canbus.io import FrameRecorder, read_log, replay
-from weldemu.errors import UserError
 
 CODEC = CellCodec()
 

@@ -8,7 +8,7 @@ import pytest
 
 from canbus import ids
 from canbus.codec import DEFAULT_DBC_PATH, load_database
-from weldemu.errors import UserError
+from canbus.errors import UserError
 
 DRIVES = [f"Drive{j}" for j in range(1, 7)]
 

@@ -10,11 +10,11 @@ import pytest
 from canbus import ids
 from canbus.bus import open_bus, receive_filters
 from canbus.codec import CellCodec
+from canbus.errors import UserError
 from canbus.nodes.faults import FaultKind, FaultSpec, parse_fault, parse_faults
 from canbus.nodes.nmt import NmtCommand, due_s, reached
 from canbus.nodes.runner import build_nodes, dbc_node_name, parse_only, serve_on_bus, union_filters
 from weldemu.cli import main as cli_main
-from weldemu.errors import UserError
 
 CODEC = CellCodec()
 

@@ -5,8 +5,8 @@ import time
 import pytest
 import serial
 
+from canbus.errors import UserError
 from firmware_py.console.port import ServedSocketPort, UrlPort, loopback_address, open_console_port
-from weldemu.errors import UserError
 
 
 def read_all(port, want: int, limit_s: float = 2.0) -> bytes:

@@ -2,9 +2,9 @@
 import numpy as np
 import pytest
 
+from canbus.errors import UserError
 from firmware_py.kinematics import DHRobot, UnreachablePoseError, builtin_robot
 from firmware_py.transforms import pose_error, pose_mm_deg
-from weldemu.errors import UserError
 
 
 def test_nearest_returns_the_generating_configuration():

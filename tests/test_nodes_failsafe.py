@@ -30,13 +30,13 @@ from canbus import ids
 from canbus.bus import open_bus
 from canbus.codec import CellCodec
 from canbus.crc import next_counter
+from canbus.errors import UserError
 from canbus.nodes.bench import LockstepBench
 from canbus.nodes.drive import DriveConfig, DriveNode
 from canbus.nodes.faults import parse_fault, parse_faults
 from canbus.nodes.nmt import NmtCommand
 from canbus.nodes.runner import LockstepRunner, build_nodes
 from canbus.nodes.wps import WpsConfig, WpsNode
-from weldemu.errors import UserError
 
 ROOT = Path(__file__).resolve().parent.parent
 DB = cantools.database.load_file(str(ROOT / "dbc" / "weld_cell.dbc"))

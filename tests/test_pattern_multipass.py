@@ -16,6 +16,7 @@ import sys
 import numpy as np
 import pytest
 
+from canbus.errors import UserError
 from firmware_py.pattern.multipass import (BeadPass, Fillet, VGroove, bead_area_mm2, bead_pose_base,
                                            execution_order, fillet_layer_scale, fillet_to_groove_yz,
                                            groove_offset_to_base_mm, layer_y_mm, pass_count, plan_fillet,
@@ -23,7 +24,6 @@ from firmware_py.pattern.multipass import (BeadPass, Fillet, VGroove, bead_area_
                                            text_pass_count, v_groove_width_mm)
 from firmware_py.pattern.seam import Seam, TeachPoint
 from weldemu.cli import main as cli_main
-from weldemu.errors import UserError
 
 REF = VGroove(angle_deg=60, root_gap_mm=2, bead_width_mm=8, layer_height_mm=3, overlap=0.5, layers=4)
 WIDTHS = (5.464102, 8.928203, 12.392305, 15.856406)

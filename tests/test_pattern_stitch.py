@@ -10,11 +10,11 @@ from dataclasses import replace
 
 import pytest
 
+from canbus.errors import UserError
 from firmware_py.pattern.stitch import (ArcFeedback, ArcLossPolicy, ArcMode, ArcSettings, CraterSettings,
                                         MotionSettings, SequenceFault, StitchSection, StitchSequencer,
                                         StitchSpan, StitchState, continuous, layout_stitches)
 from firmware_py.pattern.stitch import LENGTH_TOL_MM
-from weldemu.errors import UserError
 
 ARC = ArcSettings(current_a=180, voltage_v=22, wire_feed_m_min=6.5, preflow_s=0.3, ignition_timeout_s=1.5,
                   ignition_retries=2, retract_s=0.1, burnback_s=0.08, postflow_s=0.5)

@@ -6,8 +6,8 @@ import math
 import numpy as np
 import pytest
 
+from canbus.errors import UserError
 from firmware_py.pattern.seam import Seam, TeachPoint, TrapezoidMove, whole_ticks
-from weldemu.errors import UserError
 
 DOWN = (180.0, 0.0, 0.0)  # Rx(180): tool z = -Z, torch pointing down
 

@@ -4,10 +4,10 @@ import math
 import numpy as np
 import pytest
 
+from canbus.errors import UserError
 from firmware_py.pattern.params import WeaveParams
 from firmware_py.pattern.sinlut import MathTrig, SineLUT
 from firmware_py.pattern.weave import WeaveGenerator
-from weldemu.errors import UserError
 
 TICK_S, SPEED = 0.001, 7.0
 X, DOWN = np.array([1.0, 0.0, 0.0]), np.array([0.0, 0.0, -1.0])

@@ -1,8 +1,8 @@
 """WeaveParams: program-file keys, types, ranges and messages."""
 import pytest
 
+from canbus.errors import UserError
 from firmware_py.pattern.params import WeavePoint, WeaveParams
-from weldemu.errors import UserError
 
 TICK_S, SPEED = 0.001, 7.0
 

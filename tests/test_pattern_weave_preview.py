@@ -4,9 +4,9 @@ import math
 import numpy as np
 import pytest
 
+from canbus.errors import UserError
 from firmware_py.pattern.params import WeaveParams
 from firmware_py.pattern.preview import preview
-from weldemu.errors import UserError
 
 TICK_S, SPEED = 0.001, 7.0
 DOWN = [0.0, 0.0, -1.0]

@@ -4,10 +4,10 @@ import math
 import numpy as np
 import pytest
 
+from canbus.errors import UserError
 from firmware_py.pattern.params import WeavePoint, WeaveParams
 from firmware_py.pattern.sinlut import MathTrig
 from firmware_py.pattern.waveforms import Basis, build_shape
-from weldemu.errors import UserError
 
 TICK_S = 0.001
 PHASES = np.linspace(0.0, 2 * math.pi, 721)[:-1]

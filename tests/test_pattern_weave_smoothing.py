@@ -2,10 +2,10 @@
 import numpy as np
 import pytest
 
+from canbus.errors import UserError
 from firmware_py.pattern.params import WeaveParams
 from firmware_py.pattern.preview import preview
 from firmware_py.pattern.smoothing import blend_fraction, min_accel_mm_s2, peak_accel_mm_s2, rest_to_rest
-from weldemu.errors import UserError
 
 TICK_S, SPEED = 0.001, 7.0
 

@@ -9,9 +9,9 @@ import pytest
 
 from firmware_py.job import plan_passes
 
+from canbus.errors import UserError
 from firmware_py.program import load_program, parse_program
 from firmware_py.transforms import pose_mm_deg
-from weldemu.errors import UserError
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 

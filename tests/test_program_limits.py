@@ -24,10 +24,10 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from canbus.codec import CellCodec
+from canbus.errors import UserError
 from firmware_py.job import plan_passes
 from firmware_py.preflight import dry_run
 from firmware_py.program import SeamMoves, _setting_keys, load_program, parse_program, pass_time_parts
-from weldemu.errors import UserError
 
 ROOT = Path(__file__).resolve().parent.parent
 EXAMPLES = ROOT / "examples"

@@ -16,6 +16,7 @@ from collections.abc import Sequence
 
 from canbus.bus import DEFAULT_CHANNELS, bus_from_args, open_bus
 from canbus.codec import CellCodec
+from canbus.errors import UserError
 from canbus.io import FrameRecorder
 from canbus.nodes.drive import DriveConfig
 from canbus.nodes.base import CanNode
@@ -25,7 +26,6 @@ from canbus.nodes.wps import WpsConfig
 from firmware_py.clock import TickClock
 from firmware_py.controller import HEARTBEAT_TIMEOUT_S, Controller
 from firmware_py.preflight import FlightPlan
-from weldemu.errors import UserError
 
 
 def nodes_for(plan: FlightPlan, codec: CellCodec, faults: Sequence[FaultSpec] = ()) -> list[CanNode]:

@@ -13,9 +13,9 @@ import signal
 import sys
 from collections.abc import Sequence
 
+from canbus.errors import Interrupted, UserError
 from weldemu import commands
-from weldemu.errors import UserError
-from weldemu.signals import STOP_SIGNALS, Interrupted, stop_signals
+from weldemu.signals import STOP_SIGNALS, stop_signals
 
 EXIT_BAD_INPUT = 2
 

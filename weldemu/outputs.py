@@ -17,7 +17,7 @@ from pathlib import Path
 from can.io.logger import MESSAGE_WRITERS
 from can.io.player import MESSAGE_READERS
 
-from weldemu.errors import UserError
+from canbus.errors import UserError
 
 #: Log suffixes python-can writes and reads back (``.txt`` is its printer format: write-only).
 LOG_SUFFIXES = tuple(sorted(set(MESSAGE_WRITERS) & set(MESSAGE_READERS)))

@@ -1,7 +1,7 @@
 """SIGINT, SIGTERM and SIGHUP as stop requests, for every command (docs/controller.md).
 
 Until a command hands the signals to its loop (:meth:`StopSignals.deliver_to`),
-each of them raises :class:`Interrupted`: start-up (imports, loading,
+each of them raises :class:`canbus.errors.Interrupted`: start-up (imports, loading,
 pre-flight) has sent nothing, so it ends at once, with one line and exit
 128 + the signal's number. From then on a signal only calls the loop's stop
 hook with the signal's name (``"sigterm"``) and never raises, so a second
@@ -14,20 +14,9 @@ import threading
 from collections.abc import Callable
 from types import FrameType, TracebackType
 
+from canbus.errors import Interrupted
+
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
-
-
-class Interrupted(Exception):
-    """A stop signal arrived before the loop took the signals over."""
-
-    def __init__(self, signum: int) -> None:
-        self.signum = signum
-        self.name = signal.Signals(signum).name.lower()
-        super().__init__(f"interrupted by {signal.Signals(signum).name} before anything was sent")
-
-    @property
-    def exit_status(self) -> int:
-        return 128 + self.signum
 
 
 class StopSignals:

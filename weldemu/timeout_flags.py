@@ -4,8 +4,8 @@ from __future__ import annotations
 import argparse
 import math
 
+from canbus.errors import UserError
 from firmware_py.controller import DEAD_NODE_TIMEOUT_S, HEARTBEAT_TIMEOUT_S
-from weldemu.errors import UserError
 
 
 def add_timeout_arguments(parser: argparse.ArgumentParser) -> None:

@@ -68,6 +68,7 @@ import numpy as np
 from canbus import ids
 from canbus.codec import CellCodec
 from canbus.crc import AliveCounter
+from canbus.errors import UserError
 from canbus.ids import Status
 from canbus.nodes.base import (ERR_COMMUNICATION, ERR_DEVICE_PROFILE, ERR_GENERIC, ERR_MANUFACTURER, CanNode,
                                ReceivedFrame)
@@ -76,7 +77,6 @@ from canbus.nodes.cia402 import (BRAKING_STATES, FAULT, OPERATION_ENABLED, QUICK
 from canbus.nodes.faults import FaultKind, FaultSpec
 from canbus.nodes.nmt import due_s, reached
 from canbus.nodes.servo import ServoLimits, ServoModel
-from weldemu.errors import UserError
 
 EMCY_NO_ERROR = 0x0000
 EMCY_HEARTBEAT_LOST = 0x8130

@@ -50,7 +50,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 
 from canbus import ids
-from weldemu.errors import UserError
+from canbus.errors import UserError
 
 WPS_NAME = "wps"
 DRIVE_NAMES = tuple(f"drive{j}" for j in range(1, ids.JOINT_COUNT + 1))

@@ -41,13 +41,13 @@ import can
 from canbus import ids
 from canbus.bus import STANDARD_ID_MASK, receive_filters
 from canbus.codec import CellCodec
+from canbus.errors import UserError
 from canbus.nodes.bank import DriveBank
 from canbus.nodes.base import CanNode, ReceivedFrame
 from canbus.nodes.drive import DriveConfig, DriveNode
 from canbus.nodes.faults import DRIVE_NAMES, NODE_NAMES, WPS_NAME, FaultSpec, faults_for
 from canbus.nodes.served import SyncClock
 from canbus.nodes.wps import WpsConfig, WpsNode
-from weldemu.errors import UserError
 
 log = logging.getLogger(__name__)
 

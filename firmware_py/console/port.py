@@ -47,7 +47,7 @@ from urllib.parse import urlsplit
 
 import serial
 
-from weldemu.errors import UserError
+from canbus.errors import UserError
 
 BAUDRATE = 115200
 REOPEN_S = 1.0

@@ -39,6 +39,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path, PurePosixPath
 from typing import TextIO
 
+from canbus.errors import Interrupted, UserError
 from firmware_py.console.port import ConsolePort
 from firmware_py.console.protocol import (COMMANDS, REALTIME_HELP, BadLine, Command, ConsoleError, ErrorCode,
                                           Line, LineAssembler, Realtime, error_line, info_line, ok_line,
@@ -53,8 +54,6 @@ from firmware_py.pattern.weave import CHANGE_RAMP_S
 from firmware_py.preflight import FlightPlan, preflight
 from firmware_py.program import load_program
 from firmware_py.sequencer import CellState
-from weldemu.errors import UserError
-from weldemu.signals import Interrupted
 
 MAX_BYTES_PER_TICK = 64
 MAX_PENDING_BYTES = 65536

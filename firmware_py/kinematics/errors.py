@@ -1,7 +1,7 @@
 """Kinematics errors; all are user errors (bad pose, bad arm, bad method)."""
 from __future__ import annotations
 
-from weldemu.errors import UserError
+from canbus.errors import UserError
 
 
 class KinematicsError(UserError):

@@ -1,6 +1,6 @@
 """Value checks shared by the program file and the settings it fills.
 
-Each raises :class:`weldemu.errors.UserError` with the key path, the rule
+Each raises :class:`canbus.errors.UserError` with the key path, the rule
 and the value: ``weave.amplitude_mm: must be in (0, 20], got -3``. The
 ranges of the values that go into CAN signals come from the DBC
 (:func:`signal_range`), so the program is refused at load rather than the
@@ -15,7 +15,7 @@ import re
 import reprlib
 from typing import Any
 
-from weldemu.errors import UserError
+from canbus.errors import UserError
 
 # Sanity minimums of positive quantities (docs/program.md, "Validation limits"): below them a
 # value is a typo, not a weld, and some would keep a move or the pre-flight going for days.

@@ -20,10 +20,10 @@ from typing import Callable, Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from canbus.errors import UserError
 from firmware_py.pattern.checks import at_least, shown
 from firmware_py.pattern.seam import Seam
 from firmware_py.transforms import rotx
-from weldemu.errors import UserError
 
 Array = NDArray[np.float64]
 Label = Callable[[str], str]

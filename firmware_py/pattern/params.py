@@ -17,8 +17,8 @@ import math
 from dataclasses import dataclass, field, fields
 from typing import Any, Mapping
 
+from canbus.errors import UserError
 from firmware_py.pattern.checks import at_least, as_float, as_str, as_vector, in_range, shown, shown_key
-from weldemu.errors import UserError
 
 PATTERNS = ("none", "sine", "triangle", "trapezoid", "circular", "figure8", "l_type", "custom")
 DWELL_MODES = ("weave_stop", "robot_stop")

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from weldemu.errors import UserError
+from canbus.errors import UserError
 
 from .dwell import WeaveState
 from .frame import SINGULAR_SIN

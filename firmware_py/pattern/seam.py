@@ -31,8 +31,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation, Slerp
 
+from canbus.errors import UserError
 from firmware_py.transforms import rpy_to_matrix
-from weldemu.errors import UserError
 
 Array = NDArray[np.float64]
 Rows3 = tuple[tuple[float, float, float], ...]     # a 3x3 matrix as rows of plain floats

@@ -23,13 +23,13 @@ from dataclasses import dataclass
 from enum import Enum
 from typing import NamedTuple, Sequence
 
+from canbus.errors import UserError
 from canbus.ids import ArcMode  # the wire contract: the commands this sequencer emits
 from firmware_py.pattern.checks import (ACCEL_MIN_MM_S2, AIR_SPEED_MIN_MM_S, BACK_STEP_MIN_MM, CURRENT_MIN_A,
                                         STITCH_GAP_MIN_MM, STITCH_LENGTH_MIN_MM, TRAVEL_SPEED_MIN_MM_S,
                                         VOLTAGE_MIN_V, WIRE_FEED_MIN_M_MIN, at_least, in_range, shown,
                                         signal_max)
 from firmware_py.pattern.seam import TrapezoidMove, whole_ticks
-from weldemu.errors import UserError
 
 CRATER_MODES = ("time", "back_step", "ramp_down")
 ARC_LOSS_MODES = ("abort", "restart")

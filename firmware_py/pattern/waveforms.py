@@ -29,7 +29,7 @@ import math
 from dataclasses import dataclass
 from typing import Protocol
 
-from weldemu.errors import UserError
+from canbus.errors import UserError
 
 from .dwell import DwellPoint, WeaveState, dwell_ticks
 from .params import WeaveParams

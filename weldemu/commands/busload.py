@@ -6,7 +6,7 @@ import json
 
 from canbus.busload import BusLoad, bus_load, classic_axes_schedule, dbc_schedule
 from canbus.codec import load_database
-from weldemu.errors import UserError
+from canbus.errors import UserError
 
 HELP = "bus load of the cell's DBC schedule (nominal and worst-case bit stuffing)"
 

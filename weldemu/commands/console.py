@@ -21,8 +21,8 @@ from pathlib import Path
 
 import serial
 
+from canbus.errors import UserError
 from firmware_py.console.protocol import ESTOP_BYTE, REALTIME_BYTES
-from weldemu.errors import UserError
 
 HELP = "operator client for the controller console (pty path or pyserial URL, e.g. socket://127.0.0.1:5000)"
 HISTORY = Path.home() / ".weldemu_console_history"

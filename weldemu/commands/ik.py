@@ -6,12 +6,12 @@ import json
 
 import numpy as np
 
+from canbus.errors import UserError
 from firmware_py.kinematics import BUILTIN_ROBOTS, builtin_robot
 from firmware_py.kinematics.dh import IK_METHODS
 from firmware_py.kinematics.errors import UnreachablePoseError
 from firmware_py.kinematics.nearest import in_limit_representatives
 from firmware_py.transforms import pose_error, pose_mm_deg
-from weldemu.errors import UserError
 
 HELP = "inverse kinematics: all joint solutions (deg) of a pose X Y Z (mm) RX RY RZ (deg, R = Rz·Ry·Rx)"
 

@@ -5,9 +5,9 @@ import argparse
 import json
 from pathlib import Path
 
+from canbus.errors import UserError
 from firmware_py.kinematics import BUILTIN_ROBOTS, KinematicsError, builtin_robot
 from firmware_py.program import load_program
-from weldemu.errors import UserError
 
 HELP = "inspect a candump/python-can log: lost frames, arc timeline, stitches, passes, TCP path and weave"
 

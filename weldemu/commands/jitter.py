@@ -5,10 +5,10 @@ import argparse
 import os
 from pathlib import Path
 
+from canbus.errors import UserError
 from firmware_py.clock import DEFAULT_SPIN_US
 from firmware_py.stats import LatencyRecorder
 from weldemu import jitter
-from weldemu.errors import UserError
 
 HELP = "measure the fixed-step loop's timing jitter on this host (cyclictest-like), or SYNC jitter in a log"
 

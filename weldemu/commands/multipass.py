@@ -4,9 +4,9 @@ from __future__ import annotations
 import argparse
 import json
 
+from canbus.errors import UserError
 from firmware_py.pattern.multipass import (BEAD_WIDTH_MIN_MM, LAYER_HEIGHT_MIN_MM, LEG_MIN_MM, ORDERS, WALL_SIDES,
                                            Fillet, VGroove, passes_as_rows, plan_fillet, plan_v_groove)
-from weldemu.errors import UserError
 
 HELP = "plan multi-pass bead offsets (y across, z up from the root, mm) for a V-groove or fillet"
 

@@ -11,13 +11,13 @@ import threading
 
 from canbus.bus import add_bus_arguments, bus_from_args
 from canbus.codec import CellCodec
+from canbus.errors import UserError
 from canbus.ids import JOINT_COUNT
 from canbus.nodes.drive import DriveConfig
 from canbus.nodes.faults import parse_faults
 from canbus.nodes.runner import DEFAULT_POLL_PERIOD_S, build_nodes, parse_only, serve_on_bus, union_filters
 from canbus.nodes.served import DEFAULT_DEAD_MASTER_S, SyncClock
 from canbus.nodes.wps import WpsConfig
-from weldemu.errors import UserError
 
 HELP = "run emulated servo drives and the welding power source on a CAN bus"
 # The power source's job durations (flag, WpsConfig field, what): the program's in-process, flags here.

@@ -14,13 +14,13 @@ import sys
 from pathlib import Path
 
 from canbus.bus import add_bus_arguments
+from canbus.errors import UserError
 from firmware_py.clock import LockstepClock, RealtimeClock
 from firmware_py.controller import Controller
 from firmware_py.preflight import preflight
 from firmware_py.program import load_program
 from firmware_py.timing import timing_summary
 from weldemu.cell import Cell
-from weldemu.errors import UserError
 from weldemu.outputs import check_log_suffix, check_outputs
 from weldemu.signals import stop_signals
 from weldemu.timeout_flags import add_timeout_arguments, timeouts_s

@@ -27,14 +27,14 @@ import time
 from pathlib import Path
 
 from canbus.bus import add_bus_arguments
+from canbus.errors import Interrupted, UserError
 from firmware_py.clock import LockstepClock, RealtimeClock
 from firmware_py.console.port import PtyPort, open_console_port
 from firmware_py.console.service import ConsoleService
 from firmware_py.preflight import FlightPlan
 from weldemu.cell import Cell
-from weldemu.errors import UserError
 from weldemu.outputs import check_log_suffix, check_outputs
-from weldemu.signals import Interrupted, stop_signals
+from weldemu.signals import stop_signals
 from weldemu.timeout_flags import add_timeout_arguments, timeouts_s
 
 HELP = "serve the operator console: the controller idles until $LOAD and $RUN (docs/console.md)"

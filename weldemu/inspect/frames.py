@@ -24,8 +24,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from canbus.codec import CellCodec, FrameRejected
+from canbus.errors import UserError
 from canbus.io import read_log
-from weldemu.errors import UserError
 
 Table = dict[str, NDArray]
 MAX_REJECTION_EXAMPLES = 5

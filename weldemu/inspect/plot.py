@@ -16,7 +16,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from weldemu.errors import UserError
+from canbus.errors import UserError
 from weldemu.inspect.analysis import Inspection
 
 ARC_COLOUR = "tab:red"
