@@ -12,8 +12,9 @@ copies it into the canbus package, so that wheels and installs from the sdist ca
 (canbus.codec.DEFAULT_DBC_PATH looks there first, then in the checkout).
 
 Optional: where they cannot be compiled (no C compiler, not CPython) pip prints a warning and
-the pure-Python references are used, which give the same bits, slower. The test suite imports
-them directly, so CI fails if they are not built.
+the pure-Python references are used, which give the same bits, slower; WELDEMU_NO_C=1 uses them
+where the C is built (canbus/c_extensions.py). The test suite fails if they are not built, unless
+that switch is on (tests/implementations.py).
 """
 import sys
 from pathlib import Path

@@ -50,14 +50,13 @@ from cantools.database.can import Database, Message
 from cantools.database.namedsignalvalue import NamedSignalValue
 
 from canbus import ids
+from canbus.c_extensions import load_c_extension
 from canbus.crc import Reject, Rejection, payload_crc, with_payload_crc
 from canbus.errors import UserError
 from canbus.packer import LinearPacker, SignalPacker, TupleUnpacker, accepted_range, payload_codec
 
-try:
-    from canbus import _frame as _c_frame
-except ImportError:     # not built (no compiler, not CPython): the Python references build the same frames
-    _c_frame = None
+# None where not built or WELDEMU_NO_C is set: the Python references build the same frames
+_c_frame = load_c_extension("canbus._frame")
 
 # Installed from a wheel or the sdist, the DBC is inside the package (setup.py copies it there);
 # in the checkout (an editable install) it is dbc/weld_cell.dbc.

@@ -39,12 +39,12 @@ from cantools.database import EncodeError
 from cantools.database.can import Message
 from cantools.database.conversion import IdentityConversion, LinearConversion, NamedSignalConversion
 
+from canbus.c_extensions import load_c_extension
 from canbus.crc import data_id_crc, payload_crc, with_payload_crc
 
-try:
-    from canbus._payload import PayloadCodec as _CPayloadCodec
-except ImportError:     # not built (no compiler, not CPython): PythonPayloadCodec gives the same values and bytes
-    _CPayloadCodec = None
+# None where not built or WELDEMU_NO_C is set: PythonPayloadCodec gives the same values and bytes
+_payload = load_c_extension("canbus._payload")
+_CPayloadCodec = None if _payload is None else _payload.PayloadCodec
 
 # cantools' strict range check allows this many scale steps of slack.
 _RANGE_SLACK_STEPS = 1e-6

@@ -10,12 +10,14 @@ import pytest
 from cantools.database import EncodeError
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from implementations import IMPLEMENTATIONS, built_c_extension, codec_of, requires_c
 
-from canbus import _frame, ids
+from canbus import ids
 from canbus.codec import CellCodec, CellFrame, FrameRejected, _copy_frame, _fd_frame
 from canbus.crc import AliveCounter, Reject, crc16_ccitt_false, frame_crc, next_counter
 
 CODEC = CellCodec()
+_frame = built_c_extension("canbus._frame")     # None under WELDEMU_NO_C
 MESSAGES = [m.name for m in CODEC.db.messages]
 
 
@@ -162,64 +164,74 @@ CTRL = st.integers(0, 31)
 COUNTER = st.integers(0, 255)
 
 
+@pytest.mark.parametrize("implementation", IMPLEMENTATIONS)
 @settings(max_examples=300, deadline=None)
 @given(st.lists(POS, min_size=6, max_size=6), st.lists(CTRL, min_size=6, max_size=6), COUNTER)
-def test_joint_setpoints_fast_path_is_bit_exact_with_cantools(pos, ctrl, counter):
-    fast = CODEC.encode_joint_setpoints(pos, ctrl, counter)
+def test_joint_setpoints_fast_path_is_bit_exact_with_cantools(implementation, pos, ctrl, counter):
+    codec = codec_of(implementation)
+    fast = codec.encode_joint_setpoints(pos, ctrl, counter)
     signals = {**{f"SP_J{j}": p for j, p in enumerate(pos, 1)},
                **{f"SP_Ctrl{j}": c for j, c in enumerate(ctrl, 1)}, "SP_Counter": counter}
-    assert bytes(fast.data) == CODEC.encode_data("JointSetpoints", signals)
-    frame = CODEC.decode_joint_setpoints(fast)
-    _, slow = CODEC.decode(fast)
+    assert bytes(fast.data) == codec.encode_data("JointSetpoints", signals)
+    frame = codec.decode_joint_setpoints(fast)
+    _, slow = codec.decode(fast)
     assert frame.positions_rad == tuple(slow[f"SP_J{j}"] for j in range(1, 7))
     assert frame.ctrl == tuple(ctrl) and frame.counter == counter
 
 
+@pytest.mark.parametrize("implementation", IMPLEMENTATIONS)
 @settings(max_examples=300, deadline=None)
 @given(st.integers(1, 6), POS, st.integers(0, 0xFFFF), COUNTER, st.integers(-128, 127).map(lambda r: r * 1e-4))
-def test_drive_feedback_fast_path_is_bit_exact_with_cantools(joint, pos, status, counter, fe):
-    fast = CODEC.encode_drive_feedback(joint, pos, status, counter, fe)
+def test_drive_feedback_fast_path_is_bit_exact_with_cantools(implementation, joint, pos, status, counter, fe):
+    codec = codec_of(implementation)
+    fast = codec.encode_drive_feedback(joint, pos, status, counter, fe)
     p = f"DF{joint}"
-    slow_bytes = CODEC.encode_data(f"DriveFeedback{joint}", {f"{p}_ActualPos": pos, f"{p}_Statusword": status,
+    slow_bytes = codec.encode_data(f"DriveFeedback{joint}", {f"{p}_ActualPos": pos, f"{p}_Statusword": status,
                                                             f"{p}_Counter": counter, f"{p}_FollowingError": fe})
     assert bytes(fast.data) == slow_bytes
     assert fast.arbitration_id == ids.drive_feedback_id(joint)
-    frame = CODEC.decode_drive_feedback(fast)
-    _, slow = CODEC.decode(fast)
+    frame = codec.decode_drive_feedback(fast)
+    _, slow = codec.decode(fast)
     assert frame == (joint, slow[f"{p}_ActualPos"], slow[f"{p}_Statusword"], slow[f"{p}_Counter"],
                      slow[f"{p}_FollowingError"])
 
 
-def test_fast_paths_refuse_what_cantools_refuses():
+@pytest.mark.parametrize("implementation", IMPLEMENTATIONS)
+def test_fast_paths_refuse_what_cantools_refuses(implementation):
+    codec = codec_of(implementation)
     with pytest.raises(EncodeError):
-        CODEC.encode_joint_setpoints([13.0, 0, 0, 0, 0, 0], [0] * 6, 0)
+        codec.encode_joint_setpoints([13.0, 0, 0, 0, 0, 0], [0] * 6, 0)
     with pytest.raises(EncodeError):
-        CODEC.encode_joint_setpoints([0.0] * 6, [32, 0, 0, 0, 0, 0], 0)
+        codec.encode_joint_setpoints([0.0] * 6, [32, 0, 0, 0, 0, 0], 0)
     with pytest.raises(EncodeError):
-        CODEC.encode_drive_feedback(1, 0.0, 0x1_0000, 0, 0.0)
+        codec.encode_drive_feedback(1, 0.0, 0x1_0000, 0, 0.0)
 
 
-def test_following_error_is_saturated_to_its_field():
-    frame = CODEC.decode_drive_feedback(CODEC.encode_drive_feedback(2, 0.0, 0, 0, 0.5))
+@pytest.mark.parametrize("implementation", IMPLEMENTATIONS)
+def test_following_error_is_saturated_to_its_field(implementation):
+    codec = codec_of(implementation)
+    frame = codec.decode_drive_feedback(codec.encode_drive_feedback(2, 0.0, 0, 0, 0.5))
     assert frame.following_error_rad == pytest.approx(0.0127)
-    frame = CODEC.decode_drive_feedback(CODEC.encode_drive_feedback(2, 0.0, 0, 0, -0.5))
+    frame = codec.decode_drive_feedback(codec.encode_drive_feedback(2, 0.0, 0, 0, -0.5))
     assert frame.following_error_rad == pytest.approx(-0.0128)
 
 
-def test_fast_decoders_reject_bad_frames():
-    sp = CODEC.encode_joint_setpoints([0.1] * 6, [15] * 6, 3)
+@pytest.mark.parametrize("implementation", IMPLEMENTATIONS)
+def test_fast_decoders_reject_bad_frames(implementation):
+    codec = codec_of(implementation)
+    sp = codec.encode_joint_setpoints([0.1] * 6, [15] * 6, 3)
     corrupted = bytearray(sp.data)
     corrupted[0] ^= 0x01
     for frame, reason in [(_fd(0x281, bytes(corrupted)), Reject.CRC),
                           (_fd(0x281, bytes(sp.data[:24])), Reject.LENGTH),
                           (_fd(0x182, bytes(8)), Reject.UNKNOWN_ID)]:
         with pytest.raises(FrameRejected) as info:
-            CODEC.decode_joint_setpoints(frame)
+            codec.decode_joint_setpoints(frame)
         assert info.value.rejection.reason is reason
     for frame, reason in [(_fd(0x183, bytes(7)), Reject.LENGTH), (_fd(0x281, bytes(8)), Reject.UNKNOWN_ID),
                           (_fd(0x183, (0x7FFFFFFF).to_bytes(4, "little") + bytes(4)), Reject.DECODE)]:
         with pytest.raises(FrameRejected) as info:
-            CODEC.decode_drive_feedback(frame)
+            codec.decode_drive_feedback(frame)
         assert info.value.rejection.reason is reason
 
 
@@ -254,7 +266,9 @@ def test_controlword_subset_maps_cia402_bits():
 MESSAGE_SLOTS = sorted({slot for cls in can.Message.__mro__ for slot in getattr(cls, "__slots__", ())}
                        - {"__weakref__"})
 #: (build, copy) of each implementation: the C one CellFrame uses, and the Python reference.
-FRAME_PATHS = {"c": (_frame.fd, CellFrame.__deepcopy__), "python": (_fd_frame, _copy_frame)}
+FRAME_PATHS = {"python": (_fd_frame, _copy_frame)}
+if _frame is not None:
+    FRAME_PATHS["c"] = (_frame.fd, CellFrame.__deepcopy__)
 
 
 def _fields(msg):
@@ -265,12 +279,13 @@ def _typed_fields(msg):
     return {slot: (type(value), value) for slot, value in _fields(msg).items()}
 
 
+@requires_c
 def test_cell_frame_uses_the_c_paths():
     assert CellFrame.fd is _frame.fd
     assert type(CellFrame.__dict__["__deepcopy__"]).__name__ == "method_descriptor"
 
 
-@pytest.mark.parametrize("path", FRAME_PATHS)
+@pytest.mark.parametrize("path", IMPLEMENTATIONS)
 @pytest.mark.parametrize("data", [b"", bytes(range(12)), bytearray(64), memoryview(bytes(range(8)))])
 def test_cell_frame_is_what_can_message_builds(path, data):
     build, _ = FRAME_PATHS[path]
@@ -281,7 +296,7 @@ def test_cell_frame_is_what_can_message_builds(path, data):
     assert built.data is not data
 
 
-@pytest.mark.parametrize("path", FRAME_PATHS)
+@pytest.mark.parametrize("path", IMPLEMENTATIONS)
 def test_cell_frame_keeps_the_given_objects(path):
     build, _ = FRAME_PATHS[path]
     frame_id, timestamp = 0x1234_5678_9, 12345.678     # objects, not cached small ints
@@ -289,7 +304,7 @@ def test_cell_frame_keeps_the_given_objects(path):
     assert built.arbitration_id is frame_id and built.timestamp is timestamp
 
 
-@pytest.mark.parametrize("path", FRAME_PATHS)
+@pytest.mark.parametrize("path", IMPLEMENTATIONS)
 @pytest.mark.parametrize("args, error", [((0x181, None, 0.0), TypeError), ((0x181, 5, 0.0), TypeError),
                                          ((0x181, "text", 0.0), TypeError), ((0x181, b""), TypeError)])
 def test_cell_frame_build_errors(path, args, error):
@@ -298,7 +313,7 @@ def test_cell_frame_build_errors(path, args, error):
         build(*args)
 
 
-@pytest.mark.parametrize("path", FRAME_PATHS)
+@pytest.mark.parametrize("path", IMPLEMENTATIONS)
 @pytest.mark.parametrize("channel", [None, "vcan0", 3, True, ["a", "list"], ("tuple", ["in", "it"])])
 def test_cell_frame_deep_copy_copies_every_slot(path, channel):
     build, copier = FRAME_PATHS[path]
@@ -314,7 +329,7 @@ def test_cell_frame_deep_copy_copies_every_slot(path, channel):
     assert memo[id(memo)] == reference_memo.get(id(reference_memo), [])
 
 
-@pytest.mark.parametrize("path", FRAME_PATHS)
+@pytest.mark.parametrize("path", IMPLEMENTATIONS)
 def test_cell_frame_deep_copy_shares_the_memo(path):
     _, copier = FRAME_PATHS[path]
     channel = ["shared"]
@@ -326,7 +341,7 @@ def test_cell_frame_deep_copy_shares_the_memo(path):
     assert copier(first, memo) is not None and memo[id(memo)] is keep_alive     # created once
 
 
-@pytest.mark.parametrize("path", FRAME_PATHS)
+@pytest.mark.parametrize("path", IMPLEMENTATIONS)
 def test_cell_frame_deep_copy_calls_a_mapping_memos_setdefault(path):
     _, copier = FRAME_PATHS[path]
 
@@ -342,7 +357,7 @@ def test_cell_frame_deep_copy_calls_a_mapping_memos_setdefault(path):
     assert Memo.calls == [id(memo)] and memo[id(memo)] == []
 
 
-@pytest.mark.parametrize("path", FRAME_PATHS)
+@pytest.mark.parametrize("path", IMPLEMENTATIONS)
 def test_cell_frame_deep_copy_errors(path):
     _, copier = FRAME_PATHS[path]
     unset = CellFrame.__new__(CellFrame)
@@ -360,6 +375,7 @@ def test_cell_frame_deep_copy_errors(path):
         copier(CellFrame.fd(0x281, b"", 0.0), None)
 
 
+@requires_c
 def test_cell_frame_c_paths_keep_reference_counts():
     build, copier = FRAME_PATHS["c"]
     timestamp, frame_id, data, channel = 3.25, 0x1234_5678_9, b"\x05" * 16, ["bus"]
@@ -383,6 +399,7 @@ def test_cell_frame_c_paths_keep_reference_counts():
     assert [sys.getrefcount(obj) for obj in (timestamp, frame_id, data, channel)] == before
 
 
+@requires_c
 def test_frame_bind_rejects_a_class_without_the_slots():
     with pytest.raises(TypeError, match="timestamp"):
         _frame.bind(type("NoSlots", (), {"timestamp": 0.0}), copy.deepcopy)

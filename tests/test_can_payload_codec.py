@@ -19,11 +19,13 @@ from cantools.database.can import Message, Signal
 from cantools.database.conversion import BaseConversion, IdentityConversion
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from implementations import c_extension
 
-import canbus._payload
 from canbus.crc import with_payload_crc
 from canbus.packer import PythonPayloadCodec, c_fields, c_payload_codec
 from test_can_fastpath import CODEC, reference_decode, with_valid_crc
+
+_payload = c_extension("canbus._payload")   # skips under WELDEMU_NO_C; an extension pip did not build fails
 
 C_MESSAGES = ["SYNC", "JointSetpoints", *(f"DriveFeedback{j}" for j in range(1, 7)), "WpsStatus", "ArcCommand"]
 
@@ -52,7 +54,7 @@ SYNTHETIC = {
 
 def _both(message, signal_names, crc):
     c_codec = c_payload_codec(message, signal_names, crc)
-    assert isinstance(c_codec, canbus._payload.PayloadCodec)
+    assert isinstance(c_codec, _payload.PayloadCodec)
     return c_codec, PythonPayloadCodec(message, signal_names, crc)
 
 
@@ -173,9 +175,9 @@ def test_the_codec_refuses_an_unknown_signal_or_an_inconsistent_layout():
         c_payload_codec(message, ["Nope"], None)
     fields = c_fields(message)
     with pytest.raises(ValueError):
-        canbus._payload.PayloadCodec(message.frame_id, message.length, 0, 3, 0, fields, (0,))   # CRC past the end
+        _payload.PayloadCodec(message.frame_id, message.length, 0, 3, 0, fields, (0,))   # CRC past the end
     with pytest.raises(ValueError):
-        canbus._payload.PayloadCodec(message.frame_id, message.length, 0, 0, 0, fields, (len(fields),))
+        _payload.PayloadCodec(message.frame_id, message.length, 0, 0, 0, fields, (len(fields),))
 
 
 def _physical(signal, data, beyond: bool):

@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from implementations import c_extension
 from kin_poses import shoulder_singular_q
 from test_kin_nearest_scalar import LIMITS, ROBOT, assert_fk_exact, in_limit_configurations, outcome
 
@@ -28,7 +29,7 @@ from firmware_py.transforms import pose_mm_deg
 
 if sys.implementation.name != "cpython":
     pytest.skip("the C core uses CPython's C API (setup.py builds it on CPython only)", allow_module_level=True)
-from firmware_py.kinematics import _nearest_core  # built by pip install: a failure to import here is real
+_nearest_core = c_extension("firmware_py.kinematics._nearest_core")    # skips under WELDEMU_NO_C; unbuilt fails
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 TOOLED = ROBOT.with_tool(pose_mm_deg([10.0, -5.0, 80.0], [0.0, 30.0, 5.0]))

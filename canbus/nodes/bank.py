@@ -38,6 +38,7 @@ from collections.abc import Sequence
 import can
 
 from canbus import ids
+from canbus.c_extensions import load_c_extension
 from canbus.codec import CellFrame, FrameRejected
 from canbus.crc import data_id_crc
 from canbus.ids import Ctrl, Status
@@ -47,10 +48,8 @@ from canbus.nodes.drive import DriveNode
 from canbus.nodes.nmt import due_s
 from canbus.packer import c_fields
 
-try:
-    from canbus.nodes import _drive_bank
-except ImportError:     # not compiled: the Python drives do the work
-    _drive_bank = None
+# None where not built or WELDEMU_NO_C is set: the Python drives do the work
+_drive_bank = load_c_extension("canbus.nodes._drive_bank")
 
 _CTRL_VALUES = 32       # SP_Ctrl<n> is 5 bits
 # The DriveFeedback<n> payload the core writes: (signal, start bit, length, signed), little-endian.

@@ -19,15 +19,15 @@ from functools import cached_property
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from canbus.c_extensions import load_c_extension
 from firmware_py.kinematics.angles import wrap_to_pi
 from firmware_py.kinematics.errors import KinematicsError
 from firmware_py.kinematics.nearest import follow_branch, nearest_closed_form, select_nearest, unreachable_error
 from firmware_py.transforms import invert_transform
 
-try:  # C copy of nearest_closed_form, bit for bit (built by pip install on CPython)
-    from firmware_py.kinematics import _nearest_core
-except ImportError:  # not built: the Python reference gives the same results, slower
-    _nearest_core = None
+# C copy of nearest_closed_form, bit for bit; None where not built or WELDEMU_NO_C is set (the reference
+# then gives the same results, slower)
+_nearest_core = load_c_extension("firmware_py.kinematics._nearest_core")
 
 Array = NDArray[np.float64]
 
