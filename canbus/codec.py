@@ -13,7 +13,7 @@
   ``canbus.crc.AliveCounter``.
 * Typed helpers for the frames of every tick: ``encode_joint_setpoints`` and
   ``encode_drive_feedback`` use an encoder generated from the same layout
-  (``canbus.packer``, bit-exact with cantools, ~3x faster for JointSetpoints);
+  (``canbus.packer``, bit-exact with cantools);
   ``decode_joint_setpoints``/``decode_drive_feedback`` return plain numbers
   in named tuples.
 

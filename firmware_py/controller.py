@@ -54,13 +54,14 @@ EMCY_RING = 100                    # EMCY records kept for the report (all are c
 AWAIT_POLL_S = 0.05                # lockstep, external nodes: how often a wait looks at stop requests
 NMT_OPERATIONAL = 5
 WPS_FAULT_STATE = "FAULT"
-# Plain ints: IntFlag arithmetic costs microseconds per tick.
+# Speed (docs/run_speed.md): the per-tick code compares plain ints and module-level names, never
+# IntFlag arithmetic (Python methods) or an enum member looked up on its class (the enum
+# metaclass's attribute hook slows every lookup on the class).
 _STATUS_FAULT = int(ids.Status.FAULT)
 _STATUS_FOLLOWING_ERROR = int(ids.Status.FOLLOWING_ERROR)
 _STATUS_ALARMS = _STATUS_FAULT | _STATUS_FOLLOWING_ERROR
 _FEEDBACK_FIRST, _FEEDBACK_LAST = ids.drive_feedback_id(1), ids.drive_feedback_id(ids.JOINT_COUNT)
 _EMCY, _HEARTBEAT = "emcy", "heartbeat"
-# Module-level names for the per-tick code: an enum member looked up on its class costs 60-100 ns.
 _IDLE, _DONE, _FAULT = CellState.IDLE, CellState.DONE, CellState.FAULT
 # The states whose setpoints the enabled drives follow (ENABLE holds them at the drives' positions).
 _FOLLOWING_STATES = frozenset((CellState.MOVE_TO_START, CellState.WELD, CellState.MOVE_BETWEEN,

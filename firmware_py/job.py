@@ -20,7 +20,9 @@ from firmware_py.pattern.weave import WeaveGenerator
 from firmware_py.program import PassSettings, Program
 from firmware_py.torch import TorchPath
 
-_WELD = StitchState.WELD     # a global: an enum member looked up on its class costs ~5x more per tick
+# Speed (docs/run_speed.md): the per-tick code compares module-level names, never an enum member
+# looked up on its class (the enum metaclass's attribute hook slows every lookup on the class).
+_WELD = StitchState.WELD
 
 
 @dataclass(frozen=True)

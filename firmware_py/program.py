@@ -55,7 +55,7 @@ PASSES_MAX = 1000                    # runs along seams in a program (so also se
 OVERRIDES_MAX = 500                  # [[multipass.pass]] tables of one groove
 STITCHES_MAX = 10_000                # stitches along one seam
 MAX_PASS_TICKS = 3_600_000           # 1 h at 1 kHz: the ticks pre-flight may simulate for one pass
-MAX_PROGRAM_TICKS = 4 * MAX_PASS_TICKS   # and for the whole program (pre-flight: ~30 us a tick here)
+MAX_PROGRAM_TICKS = 4 * MAX_PASS_TICKS   # and for the whole program: a bound on pre-flight's time
 # An arm without a closed-form IK has pre-flight solve the general 6R IK at every tick, 17-50 times
 # the cost of a closed-form tick (docs/kinematics.md; the upper figure on this loaded VM): its caps
 # are this much smaller.

@@ -51,8 +51,8 @@ class CellState(enum.Enum):
     FAULT = "FAULT"
 
 
-# Module-level names for the per-tick code (as in canbus.nodes.wps): an enum member looked up on
-# its class costs 60-100 ns in CPython 3.11, a global 10 ns.
+# Speed (docs/run_speed.md): the per-tick code compares module-level names, never an enum member
+# looked up on its class (the enum metaclass's attribute hook slows every lookup on the class).
 _DONE, _FAULT = CellState.DONE, CellState.FAULT
 _STITCH_WELD, _STITCH_CRATER, _STITCH_FAULT = StitchState.WELD, StitchState.CRATER, StitchState.FAULT
 _MODE_ARC_ON, _MODE_CRATER = ArcMode.ARC_ON, ArcMode.CRATER

@@ -102,7 +102,7 @@ class CanNode:
 
     # Slots in the node classes: a node has ~40 attributes, beyond the 30 keys of
     # CPython's shared instance dicts, above which every attribute access and
-    # method call on it runs unspecialised (~1.5x slower).
+    # method call on it runs unspecialised.
     __slots__ = ("name", "node_id", "codec", "faults", "nmt", "rejected", "ignored", "_out", "_handlers",
                  "_emcy_name", "_heartbeat_name", "_drops")
 

@@ -51,8 +51,8 @@ class Cia402State(enum.Enum):
     FAULT = "fault"
 
     # Members are singletons compared by identity, so the identity hash is
-    # consistent; Enum's own __hash__ is a Python call, ~4x slower in the
-    # per-SYNC dict and set lookups.
+    # consistent; Enum's own __hash__ is a Python call in the per-SYNC dict
+    # and set lookups.
     __hash__ = object.__hash__
 
 
@@ -66,9 +66,9 @@ class Command(enum.Enum):
     ENABLE_OPERATION = "enable operation"
 
 
-# Module-level names for the per-SYNC code: looking an enum member up on its
-# class costs ~70 ns in CPython 3.11 (the enum metaclass's __getattr__ slows
-# every class attribute lookup).
+# Speed (docs/run_speed.md): the per-SYNC code compares plain ints and module-level names, never
+# IntFlag arithmetic (Python methods) or an enum member looked up on its class (the enum
+# metaclass's attribute hook slows every lookup on the class).
 SWITCH_ON_DISABLED = Cia402State.SWITCH_ON_DISABLED
 READY_TO_SWITCH_ON = Cia402State.READY_TO_SWITCH_ON
 SWITCHED_ON = Cia402State.SWITCHED_ON
@@ -116,7 +116,6 @@ _TRANSITIONS: dict[tuple[Cia402State, Command], Cia402State] = {
 }
 
 
-# Plain ints: IntFlag arithmetic costs ~3 us per operation in the per-SYNC path.
 _ENABLE_VOLTAGE = int(Ctrl.ENABLE_VOLTAGE)
 _QUICK_STOP = int(Ctrl.QUICK_STOP)
 _SWITCH_ON = int(Ctrl.SWITCH_ON)

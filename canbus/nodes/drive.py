@@ -122,7 +122,9 @@ class DriveConfig:
         return self.servo.acceleration_max_rad_s2 if q is None else q
 
 
-# Plain ints for the statusword built at every SYNC (IntFlag arithmetic costs ~1 us an operation).
+# Speed (docs/run_speed.md): the per-SYNC code compares plain ints and module-level names, never
+# IntFlag arithmetic (Python methods) or an enum member looked up on its class (the enum
+# metaclass's attribute hook slows every lookup on the class).
 _STATE_WORD = {state: int(bits) for state, bits in STATE_BITS.items()}
 _REMOTE = int(Status.REMOTE)
 _WARNING = int(Status.WARNING)

@@ -60,8 +60,8 @@ _NEXT_STATE = {
 }
 
 
-# Module-level names: looking an enum member up on its class costs ~70 ns in CPython 3.11
-# (the enum metaclass's __getattr__ slows every class attribute lookup).
+# Speed (docs/run_speed.md): the per-frame code compares module-level names, never an enum member
+# looked up on its class (the enum metaclass's attribute hook slows every lookup on the class).
 _BOOTUP = NmtState.BOOTUP
 _OPERATIONAL = NmtState.OPERATIONAL
 _PRE_OPERATIONAL = NmtState.PRE_OPERATIONAL

@@ -103,7 +103,7 @@ class ServoModel:
     def step(self, target_rad: float, target_velocity_rad_s: float = 0.0) -> None:
         """Advance one cycle following ``target_rad`` (position loop, limits)."""
         # One method per cycle, min()/max() written out (same results: max first,
-        # then min): a call costs ~0.1 us, and this runs per axis per SYNC.
+        # then min): this runs per axis per SYNC, and a call costs more than a comparison.
         lim = self.limits
         dt = self.cycle_s
         a_max = lim.acceleration_max_rad_s2

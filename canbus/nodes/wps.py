@@ -101,9 +101,8 @@ class WpsFault(enum.IntEnum):
     WATCHDOG = 5
 
 
-# Module-level names for the per-poll code: looking an enum member up on its
-# class costs ~70 ns in CPython 3.11 (the enum metaclass's __getattr__ slows
-# every class attribute lookup), and the sequence compares a dozen a poll.
+# Speed (docs/run_speed.md): the per-poll code compares module-level names, never an enum member
+# looked up on its class (the enum metaclass's attribute hook slows every lookup on the class).
 _IDLE, _PREFLOW, _IGNITION, _WELD = WpsState.IDLE, WpsState.PREFLOW, WpsState.IGNITION, WpsState.WELD
 _CRATER, _BURNBACK, _POSTFLOW, _FAULT = WpsState.CRATER, WpsState.BURNBACK, WpsState.POSTFLOW, WpsState.FAULT
 _MODE_OFF, _MODE_GAS, _MODE_ARC_ON = ArcMode.OFF, ArcMode.GAS, ArcMode.ARC_ON

@@ -67,7 +67,8 @@ class Seam:
         self._seg_dir = seg / seg_len[:, None]
         self._cum_mm = np.concatenate([[0.0], np.cumsum(seg_len)])
         self._cum_list = self._cum_mm.tolist()
-        # The same numbers as plain floats for the per-tick path (numpy costs ~1 µs a call).
+        # The same numbers as plain floats for the per-tick path, which calls no numpy: on a handful of
+        # numbers a numpy call costs more than the arithmetic (docs/run_speed.md).
         self._pos_rows = [tuple(p) for p in self._pos.tolist()]
         self._dir_rows = [tuple(d) for d in self._seg_dir.tolist()]
         self._rot_rows = [tuple(map(tuple, r)) for r in self._rot.tolist()]

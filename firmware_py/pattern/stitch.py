@@ -59,8 +59,9 @@ class StitchState(Enum):
     FAULT = "fault"
 
 
-# Module-level names for the per-tick code (as in canbus.nodes.wps): an enum member looked up on
-# its class costs 60-100 ns in CPython 3.11, a global 10 ns.
+# Speed (docs/run_speed.md): the per-tick code compares module-level names, never an enum member
+# looked up on its class (the enum metaclass's attribute hook slows every lookup on the class),
+# and returns named tuples.
 _ARC_START, _WELD, _DONE, _FAULT = StitchState.ARC_START, StitchState.WELD, StitchState.DONE, StitchState.FAULT
 _MODE_ARC_ON = ArcMode.ARC_ON
 
@@ -322,7 +323,7 @@ class ArcFeedback(NamedTuple):
 
 
 class StitchCommand(NamedTuple):
-    """Output of one tick (a named tuple: built every tick, ~5x cheaper than a frozen dataclass).
+    """Output of one tick (a named tuple: built every tick).
 
     ``s_mm``: carrier arc length on the seam; ``lift_mm``: offset along the
     groove-frame z axis (approach/depart); ``speed_mm_s``: signed carrier
