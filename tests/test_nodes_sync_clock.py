@@ -16,6 +16,7 @@ import threading
 
 import can
 import pytest
+from implementations import IMPLEMENTATIONS
 
 from canbus import ids
 from canbus.bus import open_bus
@@ -170,7 +171,10 @@ def test_frames_after_a_sync_wait_for_the_next_one():
     assert preflow and preflow[0] == GAS_FROM_TICK + 2
 
 
-def test_feedback_goes_out_last_in_every_step_bank_or_python_drives(monkeypatch):
+@pytest.mark.parametrize("implementation", IMPLEMENTATIONS)
+def test_feedback_goes_out_last_in_every_step_bank_or_python_drives(implementation, monkeypatch):
+    if implementation == "python":      # no C drive bank: the Python drives answer every SYNC
+        monkeypatch.setattr(bank_module, "_drive_bank", None)
     direct = []       # steps whose feedback the drive bank handed to the server itself
     real = bank_module.DriveBank.feedback_to_send
 
@@ -187,9 +191,11 @@ def test_feedback_goes_out_last_in_every_step_bank_or_python_drives(monkeypatch)
         kinds = [msg.arbitration_id in FEEDBACK_IDS for msg in frames]
         assert kinds == sorted(kinds), f"step {step}: {[hex(m.arbitration_id) for m in frames]}"
         mixed += any(kinds) and not all(kinds)
-    # both paths met: WpsStatus in bank steps (every 4 ms), heartbeats in the drives' own polls
-    status_steps = {step for _, step, msg in bus.sent if msg.arbitration_id == WPS_STATUS_ID}
-    assert len(status_steps & set(direct)) > 50
+    if implementation == "c":   # both paths met: WpsStatus in bank steps (every 4 ms), heartbeats in the drives' polls
+        status_steps = {step for _, step, msg in bus.sent if msg.arbitration_id == WPS_STATUS_ID}
+        assert len(status_steps & set(direct)) > 50
+    else:
+        assert direct == []
     for step in (100, 200, 300):      # every node's heartbeat is due: the drives' poll sends their feedback
         assert step not in direct
         assert [msg.arbitration_id in HEARTBEAT_IDS for msg in bus.steps()[step]][:len(HEARTBEAT_IDS)] == \
