@@ -5,7 +5,10 @@
 # host (the guest needs one of the two cores, a unit run the other).
 #   bash tools/test_all.sh [--unit-python PYTHON]...
 # --unit-python: one more unit run with that interpreter, after the first (CI:
-# the newest releases). Test dependencies come from constraints/test.txt.
+# the newest releases). Then the first interpreter's unit run once more with
+# WELDEMU_NO_C=1: every C extension off, the pure-Python install that users
+# without a compiler get (canbus/c_extensions.py). Test dependencies come
+# from constraints/test.txt.
 # Exits non-zero if anything fails. On CI (CI=true) HIL must run: no skip.
 set -uo pipefail
 cd "$(dirname "$0")/.."
@@ -42,7 +45,11 @@ trap 'exit 143' TERM
 say "installing weldemu and its test dependencies (constraints/test.txt)"
 "$PY" -m pip install -q -c constraints/test.txt -e '.[test]' || { say "pip install failed"; exit 1; }
 PYEXE=$("$PY" -c 'import sys; print(sys.executable)')  # a real interpreter path, not a shim
-unit_pythons=("$PYEXE" "${unit_pythons[@]}")
+unit_pythons=("$PYEXE" "${unit_pythons[@]}" "$PYEXE")
+# WELDEMU_NO_C per run, set either way: an inherited value must not turn the C off in the others.
+unit_no_c=()
+for i in "${!unit_pythons[@]}"; do unit_no_c+=(0); done
+unit_no_c[-1]=1
 
 if is_root && command -v apt-get >/dev/null; then
     missing=()
@@ -89,11 +96,13 @@ fi
 
 unit_status=0
 for i in "${!unit_pythons[@]}"; do
-    say "unit tests: ${unit_pythons[$i]} -m pytest tests"
+    run="WELDEMU_NO_C=${unit_no_c[$i]} ${unit_pythons[$i]}"
+    say "unit tests: $run -m pytest tests"
     start=$SECONDS
-    "${unit_pythons[$i]}" -m pytest -q "${PYTEST_ARGS[@]}" tests 2>&1 | tee "$OUT/unit$i.txt"
+    WELDEMU_NO_C=${unit_no_c[$i]} "${unit_pythons[$i]}" -m pytest -q "${PYTEST_ARGS[@]}" tests 2>&1 \
+        | tee "$OUT/unit$i.txt"
     status=${PIPESTATUS[0]}
-    say "unit tests (${unit_pythons[$i]}) ended after $((SECONDS - start)) s, exit $status"
+    say "unit tests ($run) ended after $((SECONDS - start)) s, exit $status"
     [ "$status" -eq 0 ] || unit_status=$status
 done
 
@@ -109,7 +118,8 @@ fi
 
 say "summary"
 for i in "${!unit_pythons[@]}"; do
-    echo "unit (${unit_pythons[$i]}): $(grep -E "$SUMMARY_RE" "$OUT/unit$i.txt" | tail -n 1)"
+    summary=$(grep -E "$SUMMARY_RE" "$OUT/unit$i.txt" | tail -n 1)
+    echo "unit (WELDEMU_NO_C=${unit_no_c[$i]} ${unit_pythons[$i]}): $summary"
 done
 echo "hil:  $(grep -E "$SUMMARY_RE|SKIPPED: no vcan0|cannot run" "$OUT/hil.txt" | tail -n 1)"
 grep -hE '^(FAILED|ERROR) ' "$OUT"/unit*.txt "$OUT/hil.txt"
