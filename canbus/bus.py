@@ -26,8 +26,8 @@ from cantools.database.can import Database
 
 from canbus import ids
 from canbus.codec import load_database
+from canbus.errors import UserError
 from canbus.lockstep import INTERFACE_NAME as LOCKSTEP_INTERFACE
-from weldemu.errors import UserError
 
 DEFAULT_INTERFACE = LOCKSTEP_INTERFACE
 IN_PROCESS_INTERFACES = frozenset((LOCKSTEP_INTERFACE, "virtual"))

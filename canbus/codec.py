@@ -13,7 +13,7 @@
   ``canbus.crc.AliveCounter``.
 * Typed helpers for the frames of every tick: ``encode_joint_setpoints`` and
   ``encode_drive_feedback`` use an encoder generated from the same layout
-  (``canbus.packer``, bit-exact with cantools, ~3x faster for JointSetpoints);
+  (``canbus.packer``, bit-exact with cantools);
   ``decode_joint_setpoints``/``decode_drive_feedback`` return plain numbers
   in named tuples.
 
@@ -50,8 +50,8 @@ from cantools.database.namedsignalvalue import NamedSignalValue
 
 from canbus import ids
 from canbus.crc import Reject, Rejection, payload_crc, with_payload_crc
+from canbus.errors import UserError
 from canbus.packer import LinearPacker, SignalPacker, TupleUnpacker, accepted_range, payload_codec
-from weldemu.errors import UserError
 
 # Installed from a wheel or the sdist, the DBC is inside the package (setup.py copies it there);
 # in the checkout (an editable install) it is dbc/weld_cell.dbc.

@@ -31,6 +31,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from canbus.errors import UserError
 from firmware_py.pattern.multipass import ORDERS, BeadPass, Fillet, VGroove, plan_fillet, plan_v_groove
 from firmware_py.pattern.checks import (WIRE_FEED_MIN_M_MIN, as_bool, as_float, as_floats, as_int, as_name, as_str,
                                         as_vector, in_range, shown, shown_key, signal_range)
@@ -41,7 +42,6 @@ from firmware_py.pattern.seam import Seam, TeachPoint, TrapezoidMove
 from firmware_py.pattern.stitch import (REMAINDER_MODES, ArcLossPolicy, ArcSettings, CraterSettings,
                                         MotionSettings, StitchLayout, StitchSection, StitchSequencer, StitchSpan,
                                         continuous, layout_stitches, validate_sections, validate_travel_speed)
-from weldemu.errors import UserError
 
 GROOVES = ("v", "fillet")
 V_REQUIRED = ("angle_deg", "root_gap_mm", "bead_width_mm", "layer_height_mm", "overlap", "layers")
@@ -55,7 +55,7 @@ PASSES_MAX = 1000                    # runs along seams in a program (so also se
 OVERRIDES_MAX = 500                  # [[multipass.pass]] tables of one groove
 STITCHES_MAX = 10_000                # stitches along one seam
 MAX_PASS_TICKS = 3_600_000           # 1 h at 1 kHz: the ticks pre-flight may simulate for one pass
-MAX_PROGRAM_TICKS = 4 * MAX_PASS_TICKS   # and for the whole program (pre-flight: ~30 us a tick here)
+MAX_PROGRAM_TICKS = 4 * MAX_PASS_TICKS   # and for the whole program: a bound on pre-flight's time
 # An arm without a closed-form IK has pre-flight solve the general 6R IK at every tick, 17-50 times
 # the cost of a closed-form tick (docs/kinematics.md; the upper figure on this loaded VM): its caps
 # are this much smaller.

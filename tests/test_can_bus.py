@@ -10,8 +10,8 @@ import pytest
 
 from canbus.bus import add_bus_arguments, bus_from_args, drive_node, open_bus, receive_filters
 from canbus.codec import CellCodec
+from canbus.errors import UserError
 from canbus.lockstep import LockstepBus
-from weldemu.errors import UserError
 
 CODEC = CellCodec()
 

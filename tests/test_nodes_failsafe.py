@@ -25,18 +25,19 @@ from pathlib import Path
 import can
 import cantools
 import pytest
+from implementations import requires_c
 
 from canbus import ids
 from canbus.bus import open_bus
 from canbus.codec import CellCodec
 from canbus.crc import next_counter
+from canbus.errors import UserError
 from canbus.nodes.bench import LockstepBench
 from canbus.nodes.drive import DriveConfig, DriveNode
 from canbus.nodes.faults import parse_fault, parse_faults
 from canbus.nodes.nmt import NmtCommand
 from canbus.nodes.runner import LockstepRunner, build_nodes
 from canbus.nodes.wps import WpsConfig, WpsNode
-from weldemu.errors import UserError
 
 ROOT = Path(__file__).resolve().parent.parent
 DB = cantools.database.load_file(str(ROOT / "dbc" / "weld_cell.dbc"))
@@ -229,6 +230,7 @@ class BankTwin:
             runner.bus.shutdown()
 
 
+@requires_c
 def test_a_position_the_servo_reaches_beyond_the_field_faults_with_and_without_the_bank():
     # Position limits wider than the field (a drive configured so), joint 1 driven at 2 rad/s into the
     # field's limit: the axis overshoots it while braking, the bank hands over, both report the same.

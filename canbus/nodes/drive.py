@@ -68,6 +68,7 @@ import numpy as np
 from canbus import ids
 from canbus.codec import CellCodec
 from canbus.crc import AliveCounter
+from canbus.errors import UserError
 from canbus.ids import Status
 from canbus.nodes.base import (ERR_COMMUNICATION, ERR_DEVICE_PROFILE, ERR_GENERIC, ERR_MANUFACTURER, CanNode,
                                ReceivedFrame)
@@ -76,7 +77,6 @@ from canbus.nodes.cia402 import (BRAKING_STATES, FAULT, OPERATION_ENABLED, QUICK
 from canbus.nodes.faults import FaultKind, FaultSpec
 from canbus.nodes.nmt import due_s, reached
 from canbus.nodes.servo import ServoLimits, ServoModel
-from weldemu.errors import UserError
 
 EMCY_NO_ERROR = 0x0000
 EMCY_HEARTBEAT_LOST = 0x8130
@@ -122,7 +122,9 @@ class DriveConfig:
         return self.servo.acceleration_max_rad_s2 if q is None else q
 
 
-# Plain ints for the statusword built at every SYNC (IntFlag arithmetic costs ~1 us an operation).
+# Speed (docs/run_speed.md): the per-SYNC code compares plain ints and module-level names, never
+# IntFlag arithmetic (Python methods) or an enum member looked up on its class (the enum
+# metaclass's attribute hook slows every lookup on the class).
 _STATE_WORD = {state: int(bits) for state, bits in STATE_BITS.items()}
 _REMOTE = int(Status.REMOTE)
 _WARNING = int(Status.WARNING)

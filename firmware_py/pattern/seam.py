@@ -33,8 +33,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation, Slerp
 
+from canbus.errors import UserError
 from firmware_py.transforms import rpy_to_matrix
-from weldemu.errors import UserError
 
 Array = NDArray[np.float64]
 Rows3 = tuple[tuple[float, float, float], ...]     # a 3x3 matrix as rows of plain floats
@@ -154,7 +154,8 @@ class Seam:
         self._seg_dir = seg / np.linalg.norm(seg, axis=1)[:, None]       # chords; an arc's tangent varies
         self._cum_mm = np.concatenate([[0.0], np.cumsum(seg_len)])
         self._cum_list = self._cum_mm.tolist()
-        # The same numbers as plain floats for the per-tick path (numpy costs ~1 µs a call).
+        # The same numbers as plain floats for the per-tick path, which calls no numpy: on a handful of
+        # numbers a numpy call costs more than the arithmetic (docs/run_speed.md).
         self._pos_rows = [tuple(p) for p in self._pos.tolist()]
         self._dir_rows = [tuple(d) for d in self._seg_dir.tolist()]
         self._rot_rows = [tuple(map(tuple, r)) for r in self._rot.tolist()]

@@ -23,13 +23,13 @@ from dataclasses import dataclass
 from enum import Enum
 from typing import NamedTuple, Sequence
 
+from canbus.errors import UserError
 from canbus.ids import ArcMode  # the wire contract: the commands this sequencer emits
 from firmware_py.pattern.checks import (ACCEL_MIN_MM_S2, AIR_SPEED_MIN_MM_S, BACK_STEP_MIN_MM, CURRENT_MIN_A,
                                         STITCH_GAP_MIN_MM, STITCH_LENGTH_MIN_MM, TRAVEL_SPEED_MIN_MM_S,
                                         VOLTAGE_MIN_V, WIRE_FEED_MIN_M_MIN, at_least, in_range, shown,
                                         signal_max)
 from firmware_py.pattern.seam import TrapezoidMove, whole_ticks
-from weldemu.errors import UserError
 
 CRATER_MODES = ("time", "back_step", "ramp_down")
 REMAINDER_MODES = ("weld", "skip", "error")
@@ -61,8 +61,9 @@ class StitchState(Enum):
     FAULT = "fault"
 
 
-# Module-level names for the per-tick code (as in canbus.nodes.wps): an enum member looked up on
-# its class costs 60-100 ns in CPython 3.11, a global 10 ns.
+# Speed (docs/run_speed.md): the per-tick code compares module-level names, never an enum member
+# looked up on its class (the enum metaclass's attribute hook slows every lookup on the class),
+# and returns named tuples.
 _ARC_START, _WELD, _DONE, _FAULT = StitchState.ARC_START, StitchState.WELD, StitchState.DONE, StitchState.FAULT
 _MODE_ARC_ON = ArcMode.ARC_ON
 
@@ -360,7 +361,7 @@ class ArcFeedback(NamedTuple):
 
 
 class StitchCommand(NamedTuple):
-    """Output of one tick (a named tuple: built every tick, ~5x cheaper than a frozen dataclass).
+    """Output of one tick (a named tuple: built every tick).
 
     ``s_mm``: carrier arc length on the seam; ``lift_mm``: offset along the
     groove-frame z axis (approach/depart); ``speed_mm_s``: signed carrier
