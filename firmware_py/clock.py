@@ -86,11 +86,21 @@ def cpu_steal_ns(stat_text: str, cpus: set[int]) -> int | None:
     return total * ns_per_tick if found else None
 
 
-def host_steal_ns() -> int | None:
-    """The steal time so far of the CPUs this process may run on (:func:`cpu_steal_ns`), or None."""
+def allowed_cpus() -> set[int] | None:
+    """The CPUs this process may run on (None: not knowable here)."""
     try:
-        return cpu_steal_ns(Path("/proc/stat").read_text(), os.sched_getaffinity(0))
-    except (OSError, AttributeError):     # no /proc, or no sched_getaffinity (not Linux)
+        return os.sched_getaffinity(0)
+    except AttributeError:     # no sched_getaffinity (not Linux)
+        return None
+
+
+def host_steal_ns(cpus: set[int] | None) -> int | None:
+    """The steal time so far of ``cpus`` (:func:`cpu_steal_ns`), or None (no /proc/stat, no CPUs)."""
+    if cpus is None:
+        return None
+    try:
+        return cpu_steal_ns(Path("/proc/stat").read_text(), cpus)
+    except OSError:
         return None
 
 
@@ -280,11 +290,14 @@ class RealtimeClock(_SectionClock):
         self.settings = RealtimeSettings(priority=priority, cpu=cpu, lock_memory=lock_memory, gc_freeze=gc_freeze)
         self._sleeper = _AbsoluteSleeper()
         self.t0_ns = 0
+        self._steal_cpus: set[int] | None = None
         self._steal_at_start_ns: int | None = None
 
     def start(self) -> None:
         """Set t0 to now: tick 0 is now, the first ``wait_next()`` targets t0 + P."""
-        self._steal_at_start_ns = host_steal_ns()
+        # The loop's CPUs, read again at the end: by then the settings (affinity) may be undone.
+        self._steal_cpus = allowed_cpus()
+        self._steal_at_start_ns = host_steal_ns(self._steal_cpus)
         self.t0_ns = time.monotonic_ns()
         self._wake_ns = self.t0_ns
         self.tick = 0
@@ -304,7 +317,7 @@ class RealtimeClock(_SectionClock):
         On a virtual machine the host can stop a CPU for milliseconds while the
         guest's loop has work, whatever its scheduling priority: this is the
         share of the lateness no setting inside the guest can remove."""
-        now = host_steal_ns()
+        now = host_steal_ns(self._steal_cpus)
         if now is None or self._steal_at_start_ns is None:
             return None
         return now - self._steal_at_start_ns

@@ -105,6 +105,27 @@ def test_cpu_steal_sums_the_eighth_column_of_the_given_cpus_in_user_hz_ticks():
     assert cpu_steal_ns("cpu0 1 2 3 4\n", {0}) is None          # a kernel without the steal column
 
 
+def test_steal_is_read_on_the_loop_cpus_after_the_affinity_is_undone(monkeypatch):
+    # The timing section is written after the clock's settings are undone: the steal must still be
+    # that of the CPU the loop ran on, not of every CPU the process may use again.
+    import firmware_py.clock as clock_module
+    cpus = sorted(os.sched_getaffinity(0))
+    if len(cpus) < 2:
+        pytest.skip("needs two CPUs to tell the loop's from the process's")
+    asked, steal_ns = [], iter([100, 350])
+
+    def fake_cpu_steal_ns(_stat_text, cpus):
+        asked.append(set(cpus))
+        return next(steal_ns)
+
+    monkeypatch.setattr(clock_module, "cpu_steal_ns", fake_cpu_steal_ns)
+    clock = RealtimeClock(0.001, cpu=cpus[-1], gc_freeze=False, warn=lambda _message: None)
+    with clock:
+        assert os.sched_getaffinity(0) == {cpus[-1]}
+    assert os.sched_getaffinity(0) == set(cpus)
+    assert clock.host_steal_ns() == 250 and asked == [{cpus[-1]}, {cpus[-1]}]
+
+
 def test_section_of_an_on_time_run_is_met():
     recorder = LatencyRecorder(100)
     recorder.extend(np.arange(0, 100_000, 1000))
