@@ -5,10 +5,11 @@
 # host (the guest needs one of the two cores, a unit run the other).
 #   bash tools/test_all.sh [--unit-python PYTHON]...
 # --unit-python: one more unit run with that interpreter, after the first (CI:
-# the newest releases). Then the first interpreter's unit run once more with
-# WELDEMU_NO_C=1: every C extension off, the pure-Python install that users
-# without a compiler get (canbus/c_extensions.py). Test dependencies come
-# from constraints/test.txt.
+# the newest releases). The last unit run goes with WELDEMU_NO_C=1: every C
+# extension off, the pure-Python install that users without a compiler get
+# (canbus/c_extensions.py); without --unit-python that is a second run of the
+# first interpreter. Two unit runs keep CI under 30 minutes on two cores.
+# Test dependencies come from constraints/test.txt.
 # Exits non-zero if anything fails. On CI (CI=true) HIL must run: no skip.
 set -uo pipefail
 cd "$(dirname "$0")/.."
@@ -45,7 +46,8 @@ trap 'exit 143' TERM
 say "installing weldemu and its test dependencies (constraints/test.txt)"
 "$PY" -m pip install -q -c constraints/test.txt -e '.[test]' || { say "pip install failed"; exit 1; }
 PYEXE=$("$PY" -c 'import sys; print(sys.executable)')  # a real interpreter path, not a shim
-unit_pythons=("$PYEXE" "${unit_pythons[@]}" "$PYEXE")
+unit_pythons=("$PYEXE" "${unit_pythons[@]}")
+[ ${#unit_pythons[@]} -gt 1 ] || unit_pythons+=("$PYEXE")
 # WELDEMU_NO_C per run, set either way: an inherited value must not turn the C off in the others.
 unit_no_c=()
 for i in "${!unit_pythons[@]}"; do unit_no_c+=(0); done
