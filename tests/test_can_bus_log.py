@@ -10,6 +10,8 @@ from canbus.bus import open_bus
 from canbus.codec import CellCodec
 from canbus.errors import UserError
 from canbus.io import FrameRecorder, read_log, replay
+from run_log import write_program
+from weldemu.cli import main
 
 CODEC = CellCodec()
 
@@ -127,3 +129,16 @@ def test_replay_sends_the_logged_frames(tmp_path):
 def test_missing_log_is_a_user_error(tmp_path):
     with pytest.raises(UserError, match="log: no such file"):
         list(read_log(tmp_path / "nothing.log"))
+
+
+def test_two_lockstep_runs_of_one_program_log_the_same_bytes(tmp_path):
+    """The in-process cell's private channel stays out of the log: the lines name the interface's
+    default channel, so a capture compares byte for byte with the next run's (and across hosts)."""
+    program = write_program(tmp_path, length_mm=5.0)
+    logs = []
+    for run in ("first", "second"):
+        log = tmp_path / f"{run}.log"
+        assert main(["run", str(program), "--quiet", "--log", str(log)]) == 0
+        logs.append(log.read_bytes())
+    assert logs[0] == logs[1]
+    assert {line.split()[1] for line in logs[0].decode().splitlines()} == {"weldcell"}

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import os
+import itertools
 from collections.abc import Sequence
 
 from canbus.bus import DEFAULT_CHANNELS, IN_PROCESS_INTERFACES, bus_from_args, configured_interface, open_bus
@@ -42,6 +42,9 @@ def nodes_for(plan: FlightPlan, codec: CellCodec, faults: Sequence[FaultSpec] = 
                        initial_positions_rad=plan.q_home_rad)
 
 
+_private_channel_numbers = itertools.count(1)
+
+
 class Cell:
     """See the module docstring. ``args`` carries the bus flags of ``add_bus_arguments``."""
 
@@ -55,13 +58,16 @@ class Cell:
                             "to reach nodes running elsewhere")
         if no_nodes and inject:
             raise UserError("--inject: acts on in-process nodes; pass it to weldemu nodes instead")
+        # The name logs and reports carry: the one given, else the interface's default. An in-process
+        # bus with no channel given opens a private one under the hood (no other cell of this process
+        # shares it), but its logs name the default, so two runs of one program log the same bytes.
+        self.channel_name = args.channel or DEFAULT_CHANNELS.get(interface)
         if in_process and args.channel is None:
-            args.channel = f"weldemu-{os.getpid()}"     # a private in-process bus
+            args.channel = f"weldemu-private-{next(_private_channel_numbers)}"
         self.codec = CellCodec()
         self.no_nodes = no_nodes
         self.feedback_timeout_s = feedback_timeout_s
         self.heartbeat_timeout_s = heartbeat_timeout_s
-        self.channel_name = args.channel or DEFAULT_CHANNELS.get(interface)
         self._faults = parse_faults(inject)
         self.bus = bus_from_args(args)
         self.node_bus = None
