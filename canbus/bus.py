@@ -116,7 +116,8 @@ def add_bus_arguments(parser: argparse.ArgumentParser) -> None:
     group = parser.add_argument_group("bus")
     group.add_argument("--interface", default=None,
                        help=f"python-can interface ({LOCKSTEP_INTERFACE}, virtual, socketcan, slcan, pcan, ...); "
-                            f"default: python-can config/environment, else {LOCKSTEP_INTERFACE}")
+                            f"default: {LOCKSTEP_INTERFACE} where the nodes run in this process, else python-can's "
+                            f"config/environment, else {LOCKSTEP_INTERFACE}")
     group.add_argument("--channel", default=None,
                        help=f"channel (default {DEFAULT_CHANNELS['socketcan']} for socketcan, "
                             f"{DEFAULT_CHANNELS['virtual']!r} for the in-process buses)")

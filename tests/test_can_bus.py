@@ -12,6 +12,9 @@ from canbus.bus import add_bus_arguments, bus_from_args, drive_node, open_bus, r
 from canbus.codec import CellCodec
 from canbus.errors import UserError
 from canbus.lockstep import LockstepBus
+from run_log import write_program
+from weldemu.cell import Cell
+from weldemu.cli import main
 
 CODEC = CellCodec()
 
@@ -151,3 +154,14 @@ def test_cli_flags():
 def test_cli_rejects_nonpositive_bitrates():
     with pytest.raises(UserError, match="--data-bitrate: must be > 0"):
         bus_from_args(parse(["--data-bitrate", "0"]))
+
+
+def test_run_with_a_configured_real_bus_keeps_its_nodes_in_process(monkeypatch, tmp_path):
+    """A python-can configuration names the user's real bus: ``weldemu run`` with in-process nodes
+    still runs on the in-process bus, and ``--no-nodes`` goes to the configured one."""
+    monkeypatch.setenv("CAN_INTERFACE", "socketcan")
+    monkeypatch.setenv("CAN_CHANNEL", "nosuchcan9")
+    program = write_program(tmp_path, length_mm=2.0)
+    assert main(["run", str(program), "--quiet"]) == 0
+    with pytest.raises(UserError, match="cannot open socketcan channel nosuchcan9"):
+        Cell(parse([]), no_nodes=True)

@@ -16,7 +16,7 @@ import dataclasses
 import itertools
 from collections.abc import Sequence
 
-from canbus.bus import DEFAULT_CHANNELS, IN_PROCESS_INTERFACES, bus_from_args, configured_interface, open_bus
+from canbus.bus import DEFAULT_CHANNELS, DEFAULT_INTERFACE, IN_PROCESS_INTERFACES, bus_from_args, configured_interface, open_bus
 from canbus.codec import CellCodec
 from canbus.errors import UserError
 from canbus.io import FrameRecorder
@@ -51,7 +51,9 @@ class Cell:
     def __init__(self, args: argparse.Namespace, *, no_nodes: bool = False, inject: Sequence[str] = (),
                  log_path: str | None = None, feedback_timeout_s: float = 0.05,
                  heartbeat_timeout_s: float = HEARTBEAT_TIMEOUT_S) -> None:
-        interface = args.interface = args.interface or configured_interface()
+        # In-process nodes run on an in-process bus unless --interface says otherwise: a python-can
+        # configuration (CAN_INTERFACE, ~/.canrc) names the user's real bus, where --no-nodes goes.
+        interface = args.interface = args.interface or (configured_interface() if no_nodes else DEFAULT_INTERFACE)
         in_process = interface in IN_PROCESS_INTERFACES
         if no_nodes and in_process:
             raise UserError(f"--no-nodes: the {interface} bus is in-process; give --interface socketcan (or another) "
