@@ -8,23 +8,40 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import pkgutil
 import signal
 import sys
 from collections.abc import Sequence
+from importlib.metadata import version as package_version
 
 from canbus.errors import Interrupted, UserError
 from weldemu import commands
 from weldemu.signals import STOP_SIGNALS, stop_signals
 
 EXIT_BAD_INPUT = 2
+EXIT_BROKEN_PIPE = 128 + signal.SIGPIPE
+
+
+DESCRIPTION = "weldemu: the emulated controller of a 6-axis arc-welding robot, its CAN FD cell and tools"
 
 
 class _Parser(argparse.ArgumentParser):
-    """argparse that reports bad flags as one line and exit status 2."""
+    """argparse that reports bad flags as one line naming the (sub)command, and exit status 2."""
 
     def error(self, message: str) -> None:  # noqa: D401 - argparse API
-        self.exit(EXIT_BAD_INPUT, f"weldemu: error: {message}\n")
+        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message}\n")
+
+
+class _HelpFormatter(argparse.HelpFormatter):
+    """Every option's help ends with its default, unless it has none or the help already says it."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        text = action.help or ""
+        if (action.default in (None, False, [], (), argparse.SUPPRESS) or not action.option_strings
+                or "default" in text or "%(default)" in text):
+            return action.help
+        return f"{text} (default: %(default)s)"
 
 
 def command_names() -> list[str]:
@@ -34,11 +51,12 @@ def command_names() -> list[str]:
 
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     """The parser of every subcommand, or of subcommand ``only`` alone (imports just that module)."""
-    parser = _Parser(prog="weldemu", description=__doc__.split("\n", 1)[0])
+    parser = _Parser(prog="weldemu", description=DESCRIPTION)
+    parser.add_argument("--version", action="version", version=f"weldemu {package_version('weldemu')}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for name in command_names() if only is None else [only]:
         module = importlib.import_module(f"{commands.__name__}.{name.replace('-', '_')}")
-        cmd = sub.add_parser(name, help=module.HELP, description=module.HELP)
+        cmd = sub.add_parser(name, help=module.HELP, description=module.HELP, formatter_class=_HelpFormatter)
         module.configure(cmd)
         cmd.set_defaults(_main=module.main)
     return parser
@@ -67,6 +85,9 @@ def main(argv: list[str] | None = None) -> int:
         except KeyboardInterrupt:       # SIGINT delivered as Python's own exception (a handler of a library)
             print(f"weldemu {command}: interrupted", file=sys.stderr)
             return 130
+        except BrokenPipeError:         # stdout's reader went away (| head): quiet, as a shell tool ends on SIGPIPE
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())    # no second error at exit's flush
+            return EXIT_BROKEN_PIPE
 
 
 def entry() -> None:

@@ -7,6 +7,7 @@ import json
 from canbus.busload import BusLoad, bus_load, classic_axes_schedule, dbc_schedule
 from canbus.codec import load_database
 from canbus.errors import UserError
+from weldemu.numbers import bit_rate
 
 HELP = "bus load of the cell's DBC schedule (nominal and worst-case bit stuffing)"
 
@@ -50,7 +51,9 @@ def _as_dict(load: BusLoad) -> dict:
 
 
 def _print_table(load: BusLoad, title: str) -> None:
-    print(f"{title}: {load.nominal_bitrate:g} bit/s nominal, {load.data_bitrate:g} bit/s data")
+    data_phase = any(f.frame.brs for f in load.frames)     # classic frames have no data phase
+    print(f"{title}: {bit_rate(load.nominal_bitrate)} nominal"
+          + (f", {bit_rate(load.data_bitrate)} data" if data_phase else ""))
     print(f"{'message':22s} {'id':>5s} {'bytes':>5s} {'fmt':>6s} {'rate Hz':>8s} "
           f"{'bits nom+data (worst)':>24s} {'load %':>7s} {'worst %':>8s}")
     for f in load.frames:

@@ -9,6 +9,7 @@ import numpy as np
 from firmware_py.kinematics import builtin_robot
 from firmware_py.transforms import matrix_to_rpy
 from weldemu.commands.ik import add_robot_argument, parse_numbers
+from weldemu.numbers import fixed, tidy
 
 HELP = "forward kinematics: pose X Y Z (mm) RX RY RZ (deg, R = Rz·Ry·Rx) of joints Q1..Q6 (deg)"
 
@@ -20,19 +21,20 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    q = np.radians(parse_numbers("--q-deg", args.q_deg, 6))
+    q_deg = parse_numbers("--q-deg", args.q_deg, 6)
+    q = np.radians(q_deg)
     robot = builtin_robot(args.robot)
     t = robot.fk(q)
     pos_mm = t[:3, 3] * 1000.0
-    rpy_deg = np.degrees(matrix_to_rpy(t[:3, :3])) + 0.0  # no "-0.000"
+    rpy_deg = np.degrees(matrix_to_rpy(t[:3, :3]))
     outside = [i + 1 for i in range(6) if not robot.limits[i, 0] <= q[i] <= robot.limits[i, 1]]
     if args.json:
-        print(json.dumps({"robot": robot.name, "q_deg": np.degrees(q).tolist(),
-                          "pose_mm_deg": pos_mm.tolist() + rpy_deg.tolist(),
-                          "matrix_m": t.tolist(), "joints_outside_limits": outside}, indent=2))
+        print(json.dumps({"robot": robot.name, "q_deg": tidy(q_deg),
+                          "pose_mm_deg": tidy(pos_mm) + tidy(rpy_deg),
+                          "matrix_m": [tidy(row) for row in t], "joints_outside_limits": outside}, indent=2))
         return 0
-    print(f"{robot.name}: X Y Z = " + " ".join(f"{v:.3f}" for v in pos_mm) + " mm, RX RY RZ = "
-          + " ".join(f"{v:.3f}" for v in rpy_deg) + " deg")
+    print(f"{robot.name}: X Y Z = " + " ".join(fixed(v) for v in pos_mm) + " mm, RX RY RZ = "
+          + " ".join(fixed(v) for v in rpy_deg) + " deg")
     if outside:
         print("warning: outside joint limits: " + ", ".join(f"joint {j}" for j in outside))
     return 0

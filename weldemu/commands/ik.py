@@ -12,6 +12,7 @@ from firmware_py.kinematics.dh import IK_METHODS
 from firmware_py.kinematics.errors import UnreachablePoseError
 from firmware_py.kinematics.nearest import in_limit_representatives
 from firmware_py.transforms import pose_error, pose_mm_deg
+from weldemu.numbers import fixed, tidy
 
 HELP = "inverse kinematics: all joint solutions (deg) of a pose X Y Z (mm) RX RY RZ (deg, R = Rz·Ry·Rx)"
 
@@ -62,7 +63,7 @@ def main(args: argparse.Namespace) -> int:
             "method": args.method,
             "pose_mm_deg": values.tolist(),
             "solutions": [
-                {"q_deg": np.degrees(q).tolist(), "within_limits": bool(ok),
+                {"q_deg": tidy(np.degrees(q)), "within_limits": bool(ok),
                  "fk_error_m": float(ep), "fk_error_rad": float(er)}
                 for q, ok, ep, er in zip(shown, inside, pos_err, rot_err, strict=True)
             ],
@@ -71,5 +72,5 @@ def main(args: argparse.Namespace) -> int:
     print(f"{robot.name}: {len(shown)} solutions (deg) for pose {values.tolist()} (mm, deg)")
     print("  #       q1       q2       q3       q4       q5       q6  limits")
     for k, (q, ok) in enumerate(zip(np.degrees(shown), inside, strict=True), start=1):
-        print(f"{k:3d} " + " ".join(f"{v + 0.0:8.3f}" for v in q) + ("  ok" if ok else "  OUTSIDE"))
+        print(f"{k:3d} " + " ".join(f"{fixed(v):>8}" for v in q) + ("  ok" if ok else "  OUTSIDE"))
     return 0

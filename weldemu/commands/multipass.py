@@ -7,6 +7,7 @@ import json
 from canbus.errors import UserError
 from firmware_py.pattern.multipass import (BEAD_WIDTH_MIN_MM, LAYER_HEIGHT_MIN_MM, LEG_MIN_MM, ORDERS, WALL_SIDES,
                                            Fillet, VGroove, passes_as_rows, plan_fillet, plan_v_groove)
+from weldemu.numbers import fixed
 
 HELP = "plan multi-pass bead offsets (y across, z up from the root, mm) for a V-groove or fillet"
 
@@ -59,6 +60,6 @@ def main(args: argparse.Namespace) -> int:
         return 0
     print(f"{'layer':>5} {'index':>5} {'y_mm':>9} {'z_mm':>9} {'work_angle_deg':>14}")
     for p in passes:
-        print(f"{p.layer:>5} {p.index:>5} {p.y_mm:>9.3f} {p.z_mm:>9.3f} {p.work_angle_deg:>14.2f}")
+        print(f"{p.layer:>5} {p.index:>5} {fixed(p.y_mm):>9} {fixed(p.z_mm):>9} {fixed(p.work_angle_deg, 2):>14}")
     print(f"{len(passes)} passes in {passes[-1].layer} layers (groove frame: y across, +y left of travel; z up from the root)")
     return 0

@@ -138,12 +138,13 @@ def main(args: argparse.Namespace) -> int:
 
     previous = {sig: signal.signal(sig, _on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        logging.info("running %s%s, %s", ", ".join(names),
+        bus = bus_from_args(args, can_filters=union_filters(nodes))    # "running" only once the bus is open
+        logging.info("running %s on %s%s, %s", ", ".join(names), bus.channel_info,
                      f" with {', '.join(str(f) for f in faults)}" if faults else "",
                      "wall clock" if clock is None else
                      f"SYNC clock ({clock.period_s * 1e3:g} ms a SYNC, dead controller after "
                      f"{clock.dead_master_s * 1e3:g} ms)")
-        result = serve_on_bus(nodes, bus_from_args(args, can_filters=union_filters(nodes)), stop,
+        result = serve_on_bus(nodes, bus, stop,
                               log_path=args.log, poll_period_s=poll_period_s, duration_s=args.duration,
                               clock=clock)
     finally:
