@@ -15,6 +15,7 @@ from pathlib import Path
 
 from canbus.bus import add_bus_arguments
 from canbus.errors import UserError
+from firmware_py.advice import program_warnings
 from firmware_py.clock import LockstepClock, RealtimeClock
 from firmware_py.controller import Controller
 from firmware_py.preflight import preflight
@@ -138,6 +139,9 @@ def _write_report(path: str, report: dict) -> str | None:
 def main(args: argparse.Namespace) -> int:
     _check_flags(args)
     program = load_program(args.program)
+    warnings = program_warnings(program)
+    for warning in warnings:
+        print(f"weldemu run: warning: {warning}", file=sys.stderr)
     plan = preflight(program)
     if not args.quiet:
         for skipped in plan.skipped_stitches:
@@ -174,6 +178,7 @@ def main(args: argparse.Namespace) -> int:
         cell.close()
     report = ctrl.report()
     report["skipped_stitches"] = plan.skipped_stitches
+    report["warnings"] = warnings
     if report["log_error"] is None:
         report["log_error"] = cell.log_error
     if console is not None:
