@@ -45,6 +45,7 @@ def test_the_wheel_carries_the_dbc_and_the_c_extensions(wheel_from_sdist):
     with zipfile.ZipFile(wheel_from_sdist) as wheel:
         text = wheel.read(entry_points).decode()
     assert "[can.interface]\nweldemu-lockstep = canbus.lockstep:LockstepBus" in text
+    assert "[pytest11]\nweldemu = weldemu.pytest_plugin" in text
 
 
 def test_an_installed_codec_finds_its_dbc(wheel_from_sdist, tmp_path):
@@ -82,6 +83,11 @@ def _third_party_imports(package_dirs: list[Path]) -> dict[str, Path]:
     return found
 
 
+#: Modules only their host program loads, importing that host: the pytest plugin runs inside pytest
+#: (entry point pytest11), which a weldemu install does not need.
+HOSTED_IMPORTS = {"weldemu/pytest_plugin.py": "pytest"}
+
+
 def test_every_third_party_import_is_a_declared_dependency():
     """A module the installed packages import must come from a distribution pyproject.toml asks for
     (scipy was imported by the seam geometry without being declared until 2026-12-18)."""
@@ -96,6 +102,8 @@ def test_every_third_party_import_is_a_declared_dependency():
     assert imports, "no third-party import found: the scan is broken"
     undeclared = {}
     for module, path in imports.items():
+        if HOSTED_IMPORTS.get(str(path.relative_to(REPO))) == module:
+            continue
         providers = {d.lower().replace("_", "-") for d in distributions.get(module, [module])}
         if not providers & declared:
             undeclared[module] = str(path.relative_to(REPO))
