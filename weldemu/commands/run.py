@@ -11,6 +11,7 @@ import argparse
 import json
 import os
 import sys
+import time
 from pathlib import Path
 
 from canbus.bus import add_bus_arguments
@@ -23,6 +24,7 @@ from firmware_py.program import load_program
 from firmware_py.timing import timing_summary
 from weldemu.cell import Cell
 from weldemu.outputs import check_log_suffix, check_outputs
+from weldemu.progress import RunProgress, say
 from weldemu.signals import stop_signals
 from weldemu.timeout_flags import add_timeout_arguments, timeouts_s
 
@@ -47,31 +49,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--log", default=None, metavar="FILE",
                         help="record every frame (both directions) with python-can's Logger: .log (candump -L), .asc, .blf")
     parser.add_argument("--report", default=None, metavar="FILE", help="write the run report (JSON)")
-    parser.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
+    parser.add_argument("--quiet", action="store_true", help="no progress and no summary (warnings and errors only)")
     parser.add_argument("--console", default=None, metavar="pty|URL",
                         help="operator console (docs/console.md): pty, socket://127.0.0.1:PORT (served), "
                              "or a pyserial URL/device")
     parser.add_argument("--program-dir", default=None, metavar="DIR",
                         help="with --console: where $LOAD may read (default: the program's directory)")
-
-
-def _progress_printer(total_ticks: int):
-    """A one-line progress bar on a terminal (stderr), updated every 0.5 s of emulated time."""
-    if not sys.stderr.isatty():
-        return None
-
-    def show(ctrl: Controller) -> None:
-        ticks = ctrl.counters.ticks
-        if ticks % 500:
-            return
-        seq = ctrl.sequencer
-        share = min(1.0, ticks / max(1, total_ticks))
-        bar = "#" * int(30 * share)
-        sys.stderr.write(f"\r[{bar:<30}] {100 * share:5.1f}%  {seq.state.value:<14} "
-                         f"t={ticks * ctrl.tick_s:8.2f} s  pass {seq.passes_done}/{len(seq.plan.passes)}")
-        sys.stderr.flush()
-
-    return show
 
 
 def _open_console(args: argparse.Namespace, ctrl: Controller):
@@ -141,8 +124,17 @@ def main(args: argparse.Namespace) -> int:
     program = load_program(args.program)
     warnings = program_warnings(program)
     for warning in warnings:
-        print(f"weldemu run: warning: {warning}", file=sys.stderr)
+        say(f"warning: {warning}")
+    if not args.quiet:
+        passes = sum(len(program.passes(i)) for i in range(len(program.seams)))
+        say(f"pre-flight: dry run of {passes} pass{'es' if passes > 1 else ''}, "
+            "IK and joint limits at every tick")
+    preflight_started_s = time.monotonic()
     plan = preflight(program)
+    if not args.quiet:
+        say(f"pre-flight passed in {time.monotonic() - preflight_started_s:.1f} s: {plan.weld_ticks} ticks of "
+            f"passes, peak joint speed {100 * plan.peak_velocity_ratio:.0f} % and acceleration "
+            f"{100 * plan.peak_accel_ratio:.0f} % of the limits")
     if not args.quiet:
         for skipped in plan.skipped_stitches:
             print(f"weldemu run: note: {skipped['seam']}: the {skipped['length_mm']:g} mm from {skipped['start_mm']:g} mm "
@@ -160,7 +152,8 @@ def main(args: argparse.Namespace) -> int:
             clock = LockstepClock(tick_s, gc_freeze=True)
         ctrl = cell.controller(plan, clock, lockstep=not args.realtime)
         console = _open_console(args, ctrl)
-        progress = None if args.quiet else _progress_printer(plan.weld_ticks)
+        bar = None if args.quiet else RunProgress(plan.weld_ticks, len(plan.passes))
+        progress = bar
         if console is not None:
             progress = _chain(progress, console.poll)
         stop_signals.deliver_to(ctrl.request_stop)     # from here every way out is the controller's drain
@@ -172,8 +165,8 @@ def main(args: argparse.Namespace) -> int:
             if console is not None:
                 console.detach()
                 console.port.close()
-            if progress is not None:
-                sys.stderr.write("\n")
+            if bar is not None:
+                bar.close()
     finally:
         cell.close()
     report = ctrl.report()
