@@ -8,7 +8,9 @@
 
 The cell's DBC is the checkout's dbc/weld_cell.dbc (the contract, at the top level); build_py
 copies it into the canbus package, so that wheels and installs from the sdist carry it
-(canbus.codec.DEFAULT_DBC_PATH looks there first, then in the checkout).
+(canbus.codec.DEFAULT_DBC_PATH looks there first, then in the checkout). The CANopen EDS files
+dbc/weld_drive.eds and dbc/weld_wps.eds go into canbus/canopen/ the same way
+(canbus.canopen.eds.eds_path).
 
 Optional: where they cannot be compiled (no C compiler, not CPython) pip prints a warning and
 the pure-Python references are used, which give the same bits, slower; WELDEMU_NO_C=1 uses them
@@ -21,17 +23,21 @@ from pathlib import Path
 from setuptools import Extension, setup
 from setuptools.command.build_py import build_py
 
-DBC_SOURCE = Path("dbc") / "weld_cell.dbc"
+#: The contract files at the top level -> the package directory they are installed in.
+DATA_FILES = {Path("dbc") / "weld_cell.dbc": Path("canbus"),
+              Path("dbc") / "weld_drive.eds": Path("canbus") / "canopen",
+              Path("dbc") / "weld_wps.eds": Path("canbus") / "canopen"}
 
 
 class BuildPyWithDbc(build_py):
-    """build_py, plus the cell's DBC inside the canbus package."""
+    """build_py, plus the cell's DBC inside the canbus package and the EDS files inside canbus.canopen."""
 
     def run(self) -> None:
         super().run()
-        target = Path(self.build_lib) / "canbus" / DBC_SOURCE.name
-        self.mkpath(str(target.parent))
-        self.copy_file(str(DBC_SOURCE), str(target))
+        for source, package_dir in DATA_FILES.items():
+            target = Path(self.build_lib) / package_dir / source.name
+            self.mkpath(str(target.parent))
+            self.copy_file(str(source), str(target))
 
 # No FMA contraction, no fast-math, and sin/cos left as the libm calls Python makes
 # (GCC would otherwise merge sin(x), cos(x) into sincos and fold sin(-x) to -sin(x)).

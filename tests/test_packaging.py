@@ -13,6 +13,7 @@ import pytest
 
 REPO = Path(__file__).resolve().parent.parent
 DBC = REPO / "dbc" / "weld_cell.dbc"
+EDS_FILES = [REPO / "dbc" / name for name in ("weld_drive.eds", "weld_wps.eds")]
 
 
 def _run(command: list[str], cwd: Path) -> str:
@@ -30,15 +31,20 @@ def wheel_from_sdist(tmp_path_factory) -> Path:
     with tarfile.open(sdist) as archive:
         (member,) = [m for m in archive.getmembers() if m.name.endswith("/dbc/weld_cell.dbc")]
         assert archive.extractfile(member).read() == DBC.read_bytes()
+        for eds in EDS_FILES:
+            (member,) = [m for m in archive.getmembers() if m.name.endswith(f"/dbc/{eds.name}")]
+            assert archive.extractfile(member).read() == eds.read_bytes()
     _run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "-w", str(tmp / "wheel"), str(sdist)], tmp)
     (wheel,) = (tmp / "wheel").glob("weldemu-*.whl")
     return wheel
 
 
-def test_the_wheel_carries_the_dbc_and_the_c_extensions(wheel_from_sdist):
+def test_the_wheel_carries_the_dbc_the_eds_files_and_the_c_extensions(wheel_from_sdist):
     with zipfile.ZipFile(wheel_from_sdist) as wheel:
         names = wheel.namelist()
         assert wheel.read("canbus/weld_cell.dbc") == DBC.read_bytes()
+        for eds in EDS_FILES:
+            assert wheel.read(f"canbus/canopen/{eds.name}") == eds.read_bytes()
     for module in ("canbus/_payload", "canbus/nodes/_drive_bank", "firmware_py/kinematics/_nearest_core"):
         assert any(name.startswith(module + ".") and name.endswith(".so") for name in names), module
     entry_points = next(name for name in names if name.endswith(".dist-info/entry_points.txt"))

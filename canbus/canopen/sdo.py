@@ -152,7 +152,7 @@ class SdoServer:
     def _respond(self, request: bytes) -> bytes | None:
         command = request[0]
         ccs = command >> 5
-        if ccs in (1, 2, 5, 6):     # initiate requests (5, 6: block, refused below) carry the multiplexer
+        if ccs not in (0, 3, 4):    # all but segments and aborts carry the multiplexer (bytes 1..3)
             self._upload = self._download = None
             self._key = struct.unpack_from("<HB", request, 1)
         if ccs == 1:

@@ -1,0 +1,63 @@
+"""Emulated CANopen nodes on one end of a python-can ``virtual`` channel, the ``canopen`` library on the other.
+
+``served(nodes)`` runs a thread that hands every frame to the nodes and sends
+what they return from ``poll``; ``master(channel)`` is a connected
+``canopen.Network``. The channel name is unique per use, so tests never hear
+each other.
+"""
+from __future__ import annotations
+
+import contextlib
+import itertools
+import threading
+import time
+from collections.abc import Iterator
+
+import can
+import canopen
+
+_channels = itertools.count()
+
+
+def new_channel() -> str:
+    return f"weldemu-canopen-test-{next(_channels)}"
+
+
+@contextlib.contextmanager
+def served(channel: str, nodes: list) -> Iterator[threading.Lock]:
+    """Serve ``nodes`` on ``channel`` until the block ends; yields the lock held while the nodes work."""
+    bus = can.Bus(interface="virtual", channel=channel)
+    stop = threading.Event()
+    lock = threading.Lock()
+    start_s = time.monotonic()
+
+    def run() -> None:
+        while not stop.is_set():
+            msg = bus.recv(0.002)
+            now_s = time.monotonic() - start_s
+            with lock:
+                for node in nodes:
+                    if msg is not None:
+                        node.on_message(msg, now_s)
+                for node in nodes:
+                    for out in node.poll(now_s):
+                        bus.send(out)
+
+    thread = threading.Thread(target=run, daemon=True)
+    thread.start()
+    try:
+        yield lock
+    finally:
+        stop.set()
+        thread.join(5)
+        bus.shutdown()
+
+
+@contextlib.contextmanager
+def master(channel: str) -> Iterator[canopen.Network]:
+    network = canopen.Network()
+    network.connect(interface="virtual", channel=channel)
+    try:
+        yield network
+    finally:
+        network.disconnect()
