@@ -3,7 +3,7 @@
 Every default in the shipped EDS (parsed by canopen) is what the node's SDO
 server returns; segmented upload and download; the CiA 301 abort codes as
 canopen raises them; the CiA 402 state machine driven by ``canopen.BaseNode402``;
-NMT, heartbeat and PDO remapping through canopen's own NMT and PDO classes.
+NMT, heartbeat states and PDO remapping through canopen's own NMT and PDO classes.
 """
 from __future__ import annotations
 
@@ -13,10 +13,11 @@ import canopen
 import pytest
 from canopen.sdo.exceptions import SdoAbortedError
 
-from canbus.canopen.drive import CanopenDrive
-from canbus.canopen.eds import DRIVE_EDS, WPS_EDS, eds_path
-from canbus.canopen.node import CanopenNode
 from canbus.canopen.dictionaries import wps_dictionary
+from canbus.canopen.drive import CanopenDrive
+from canbus.canopen.eds import DRIVE_EDS, WPS_EDS, eds_path, eds_text
+from canbus.canopen.node import CanopenNode
+from canbus.canopen.od import Access, DataType, DeviceInfo, Entry, ObjectDictionary, ObjectType, compound, var
 from canopen_bus import master, new_channel, served
 
 DRIVE_NODE_ID = 2       # joint 1
@@ -138,6 +139,31 @@ def test_abort_codes_as_canopen_raises_them(drive, access, code):
     with pytest.raises(SdoAbortedError) as raised:
         access(remote)
     assert raised.value.code == code
+
+
+def test_a_write_only_object_aborts_a_read(tmp_path):
+    # Neither device has a write-only object: a dictionary with one, its generated EDS, canopen's client.
+    dictionary = ObjectDictionary("t.eds", "test", DeviceInfo("t", 0, "t", 0, 0, (1000,)), (
+        var(0x1000, "Device type", DataType.UNSIGNED32, Access.RO, 0),
+        var(0x1001, "Error register", DataType.UNSIGNED8, Access.RO, 0),
+        var(0x1017, "Producer heartbeat time", DataType.UNSIGNED16, Access.RW, 100),
+        compound(0x1018, "Identity object", ObjectType.RECORD, [Entry(1, "Vendor-ID", DataType.UNSIGNED32, Access.RO, 0)]),
+        var(0x2000, "Command", DataType.UNSIGNED8, Access.WO, 0)))
+    eds = tmp_path / "t.eds"
+    eds.write_text(eds_text(dictionary))
+    channel = new_channel()
+    emulated = CanopenNode(dictionary, 9)
+    with master(channel) as network:
+        remote = canopen.RemoteNode(9, str(eds))
+        network.add_node(remote)
+        states = _booted(remote)
+        with served(channel, [emulated]):
+            _wait_for_bootup(states)
+            remote.sdo[0x2000].raw = 3
+            with pytest.raises(SdoAbortedError) as raised:
+                remote.sdo.upload(0x2000, 0)
+    assert raised.value.code == 0x06010001
+    assert emulated.store[0x2000, 0] == 3
 
 
 def test_cia_402_state_machine_through_base_node_402(drive):

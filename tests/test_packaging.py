@@ -53,17 +53,18 @@ def test_the_wheel_carries_the_dbc_the_eds_files_and_the_c_extensions(wheel_from
     assert "[can.interface]\nweldemu-lockstep = canbus.lockstep:LockstepBus" in text
 
 
-def test_an_installed_codec_finds_its_dbc(wheel_from_sdist, tmp_path):
+def test_an_installed_codec_finds_its_dbc_and_the_eds(wheel_from_sdist, tmp_path):
     site = tmp_path / "site"
     with zipfile.ZipFile(wheel_from_sdist) as wheel:
         wheel.extractall(site)
     code = ("import canbus.codec as c; print(c.__file__); print(c.DEFAULT_DBC_PATH); "
-            "print(len(c.CellCodec().db.messages))")
+            "print(len(c.CellCodec().db.messages)); import canbus.canopen.eds as e; print(e.eds_path(e.DRIVE_EDS))")
     done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True,
                           env={**os.environ, "PYTHONPATH": str(site)}, timeout=120)
     assert done.returncode == 0, done.stderr[-2000:]
-    module_file, dbc_path, messages = done.stdout.split()
+    module_file, dbc_path, messages, eds_path = done.stdout.split()
     assert Path(module_file).is_relative_to(site) and Path(dbc_path) == site / "canbus" / "weld_cell.dbc"
+    assert Path(eds_path) == site / "canbus" / "canopen" / "weld_drive.eds"
     assert int(messages) == len(cantools.database.load_file(DBC).messages)
 
 

@@ -21,6 +21,8 @@ share the bus). The node interface is the FD nodes' one
 """
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import can
 
 from canbus import ids
@@ -71,7 +73,7 @@ class CanopenNode:
         if int(period_ms):
             self.nmt.heartbeat_period_s = self._heartbeat_period_s(period_ms)
 
-    def _mapping_writer(self, index: int, subindex: int):
+    def _mapping_writer(self, index: int, subindex: int) -> Callable[[Value], None]:
         def write(value: Value) -> None:
             if self.nmt.state is not NmtState.PRE_OPERATIONAL:
                 raise SdoAbort(ABORT_DEVICE_STATE, f"0x{index:04X}: PDO mapping only in PRE_OPERATIONAL")
@@ -92,7 +94,7 @@ class CanopenNode:
         if not entry.pdo_mappable or entry.data_type.size_bytes is None or bits != 8 * entry.data_type.size_bytes:
             raise SdoAbort(ABORT_NOT_MAPPABLE, f"mapping 0x{mapping:08X}: {entry.name}")
 
-    def _cob_id_writer(self, index: int):
+    def _cob_id_writer(self, index: int) -> Callable[[Value], None]:
         def write(value: Value) -> None:
             old = int(self.store[index, 1])
             new = int(value)
@@ -125,6 +127,7 @@ class CanopenNode:
             self.store.reset(0x1000, 0x1FFF)
         if done in (NmtCommand.RESET_NODE, NmtCommand.RESET_COMMUNICATION):
             self._outbox.clear()
+            self.sdo = SdoServer(self.store)        # a transfer in progress ends with the reset
             self._set_heartbeat_period(self.store[0x1017, 0])
 
     def poll(self, now_s: float) -> list[can.Message]:
