@@ -260,12 +260,23 @@ def test_pdo_remap_with_canopens_pdo_classes_in_pre_operational(drive):
     (0x1A00, 1, 0x60650020, 0x06040041),    # following error window is not mappable
     (0x1A00, 1, 0x60410020, 0x06040041),    # wrong length for the statusword
     (0x1800, 1, 0x00000183, 0x06090030),    # a valid PDO's CAN id changes only through bit 31
+    (0x1801, 1, 0xA0000282, 0x06090030),    # bit 29: a 29-bit id
 ])
 def test_pdo_parameters_refuse_what_cia_301_forbids(drive, index, sub, value, code):
     remote, _, _ = drive
     with pytest.raises(SdoAbortedError) as raised:
         remote.sdo[index][sub].raw = value
     assert raised.value.code == code
+
+
+def test_sync_counter_overflow_changes_only_without_a_communication_cycle(drive):
+    remote, _, _ = drive
+    remote.sdo[0x1019].raw = 16
+    remote.sdo[0x1006].raw = 2000
+    with pytest.raises(SdoAbortedError) as raised:
+        remote.sdo[0x1019].raw = 0
+    assert raised.value.code == 0x08000022
+    assert remote.sdo[0x1019].raw == 16
 
 
 def test_more_than_64_bits_cannot_be_mapped(drive):

@@ -17,7 +17,9 @@ share the bus). The node interface is the FD nodes' one
   0x08000022); an entry must name an existing, PDO-mappable object with its
   own length (0x06020000 / 0x06040041); sub 0 = n needs the first n entries
   to fit 64 bits (0x06040042). The CAN id of a valid PDO (COB-id bit 31
-  clear) changes only through an invalid one (0x06090030), as CiA 301 says.
+  clear) changes only through an invalid one (0x06090030), as CiA 301 says;
+  29-bit ids (bit 29) are refused (0x06090030).
+* 0x1019 (SYNC counter overflow) changes only while 0x1006 is 0 (0x08000022, CiA 301).
 """
 from __future__ import annotations
 
@@ -36,6 +38,7 @@ _PDO_COMM = ((0x1400, 0x15FF), (0x1800, 0x19FF))
 _PDO_MAPPING = ((0x1600, 0x17FF), (0x1A00, 0x1BFF))
 _PDO_BITS_MAX = 64
 _CAN_ID_MASK = 0x7FF
+_COB_ID_EXTENDED = 0x20000000       # CiA 301 COB-id bit 29: a 29-bit CAN id
 
 
 def _in(index: int, ranges: tuple[tuple[int, int], ...]) -> bool:
@@ -63,6 +66,7 @@ class CanopenNode:
             elif _in(index, _PDO_COMM) and entry.subindex == 1:
                 self.store.writers[key] = self._cob_id_writer(index)
         self.store.writers[0x1017, 0] = self._set_heartbeat_period
+        self.store.writers[0x1019, 0] = self._set_sync_counter_overflow
 
     # -- objects -----------------------------------------------------------
     @staticmethod
@@ -72,6 +76,10 @@ class CanopenNode:
     def _set_heartbeat_period(self, period_ms: Value) -> None:
         if int(period_ms):
             self.nmt.heartbeat_period_s = self._heartbeat_period_s(period_ms)
+
+    def _set_sync_counter_overflow(self, value: Value) -> None:
+        if int(self.store[0x1006, 0]):
+            raise SdoAbort(ABORT_DEVICE_STATE, "0x1019 changes only while 0x1006 is 0 (CiA 301)")
 
     def _mapping_writer(self, index: int, subindex: int) -> Callable[[Value], None]:
         def write(value: Value) -> None:
@@ -98,6 +106,8 @@ class CanopenNode:
         def write(value: Value) -> None:
             old = int(self.store[index, 1])
             new = int(value)
+            if new & _COB_ID_EXTENDED:
+                raise SdoAbort(ABORT_VALUE_RANGE, f"0x{index:04X}: 29-bit ids are not supported")
             if not old & COB_ID_INVALID and not new & COB_ID_INVALID and (old ^ new) & _CAN_ID_MASK:
                 raise SdoAbort(ABORT_VALUE_RANGE, f"0x{index:04X}: set bit 31 before changing the CAN id")
         return write
