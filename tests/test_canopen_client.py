@@ -22,6 +22,13 @@ from canopen_bus import master, new_channel, served
 
 DRIVE_NODE_ID = 2       # joint 1
 WPS_NODE_ID = 8
+#: canopen's SDO response timeout is 0.3 s; the test machine's cores are shared, so more.
+SDO_TIMEOUT_S = 2.0
+
+
+def _remote(node: canopen.RemoteNode) -> canopen.RemoteNode:
+    node.sdo.RESPONSE_TIMEOUT = SDO_TIMEOUT_S
+    return node
 
 
 BOOTUP = 0
@@ -50,7 +57,7 @@ def drive():
     channel = new_channel()
     emulated = CanopenDrive(1)
     with master(channel) as network:
-        remote = canopen.RemoteNode(DRIVE_NODE_ID, str(eds_path(DRIVE_EDS)))
+        remote = _remote(canopen.RemoteNode(DRIVE_NODE_ID, str(eds_path(DRIVE_EDS))))
         network.add_node(remote)
         states = _booted(remote)
         with served(channel, [emulated]):
@@ -84,7 +91,7 @@ def test_every_drive_eds_default_is_what_the_sdo_server_returns(drive):
 def test_every_wps_eds_default_is_what_the_sdo_server_returns():
     channel = new_channel()
     with master(channel) as network:
-        remote = canopen.RemoteNode(WPS_NODE_ID, str(eds_path(WPS_EDS)))
+        remote = _remote(canopen.RemoteNode(WPS_NODE_ID, str(eds_path(WPS_EDS))))
         network.add_node(remote)
         states = _booted(remote)
         with served(channel, [CanopenNode(wps_dictionary(), WPS_NODE_ID)]):
@@ -154,7 +161,7 @@ def test_a_write_only_object_aborts_a_read(tmp_path):
     channel = new_channel()
     emulated = CanopenNode(dictionary, 9)
     with master(channel) as network:
-        remote = canopen.RemoteNode(9, str(eds))
+        remote = _remote(canopen.RemoteNode(9, str(eds)))
         network.add_node(remote)
         states = _booted(remote)
         with served(channel, [emulated]):
@@ -168,7 +175,8 @@ def test_a_write_only_object_aborts_a_read(tmp_path):
 
 def test_cia_402_state_machine_through_base_node_402(drive):
     _, emulated, _ = drive
-    node = canopen.BaseNode402(DRIVE_NODE_ID, str(eds_path(DRIVE_EDS)))
+    node = _remote(canopen.BaseNode402(DRIVE_NODE_ID, str(eds_path(DRIVE_EDS))))
+    node.TIMEOUT_SWITCH_STATE_SINGLE = node.TIMEOUT_SWITCH_STATE_FINAL = SDO_TIMEOUT_S
     drive[0].network.add_node(node)     # replaces the RemoteNode of the same id
     assert node.state == "SWITCH ON DISABLED"
     node.state = "OPERATION ENABLED"
@@ -208,8 +216,10 @@ def test_nmt_states_and_heartbeat_seen_by_the_canopen_master(drive):
     assert remote.sdo[0x1000].raw == 0x00020192         # SDO works in OPERATIONAL
     remote.nmt.state = "STOPPED"
     assert _heartbeat_state(remote, "STOPPED") == "STOPPED"
+    remote.sdo.RESPONSE_TIMEOUT = 0.3
     with pytest.raises(canopen.SdoCommunicationError):  # no SDO in STOPPED (CiA 301)
         remote.sdo.upload(0x1000, 0)
+    remote.sdo.RESPONSE_TIMEOUT = SDO_TIMEOUT_S
     remote.nmt.state = "PRE-OPERATIONAL"
     assert _heartbeat_state(remote, "PRE-OPERATIONAL") == "PRE-OPERATIONAL"
 
