@@ -50,7 +50,8 @@ def _frame(can_id: int, data: bytes) -> can.Message:
 
 
 class CanopenNode:
-    """The CANopen slave ``node_id`` with ``dictionary`` (see the module docstring)."""
+    """The CANopen slave ``node_id`` with ``dictionary`` (see the module docstring); the dictionary
+    has the CiA 301 communication objects (0x1017 at least)."""
 
     def __init__(self, dictionary: ObjectDictionary, node_id: int) -> None:
         self.node_id = node_id
