@@ -31,17 +31,21 @@ def served(channel: str, nodes: list) -> Iterator[threading.Lock]:
     lock = threading.Lock()
     start_s = time.monotonic()
 
+    def step(msg: can.Message | None) -> None:
+        now_s = time.monotonic() - start_s
+        with lock:
+            for node in nodes:
+                if msg is not None:
+                    node.on_message(msg, now_s)
+            for node in nodes:
+                for out in node.poll(now_s):
+                    bus.send(out)
+
     def run() -> None:
         while not stop.is_set():
-            msg = bus.recv(0.002)
-            now_s = time.monotonic() - start_s
-            with lock:
-                for node in nodes:
-                    if msg is not None:
-                        node.on_message(msg, now_s)
-                for node in nodes:
-                    for out in node.poll(now_s):
-                        bus.send(out)
+            step(bus.recv(0.002))
+
+    step(None)      # power on: the boot-up messages go out before any request is taken
 
     thread = threading.Thread(target=run, daemon=True)
     thread.start()

@@ -1,4 +1,4 @@
-"""One CANopen slave's communication (CiA 301): NMT, heartbeat producer, SDO server, PDO parameter rules.
+"""One CANopen slave's communication (CiA 301): NMT, heartbeat producer, SDO server, PDOs.
 
 Classic CAN frames (no FD: a classic CANopen master or drive must be able to
 share the bus). The node interface is the FD nodes' one
@@ -19,6 +19,8 @@ share the bus). The node interface is the FD nodes' one
   to fit 64 bits (0x06040042). The CAN id of a valid PDO (COB-id bit 31
   clear) changes only through an invalid one (0x06090030), as CiA 301 says;
   29-bit ids (bit 29) are refused (0x06090030).
+* PDOs (``canbus.canopen.pdo``) only in OPERATIONAL; an RPDO maps writable,
+  a TPDO readable objects (else 0x06040041).
 * 0x1019 (SYNC counter overflow) changes only while 0x1006 is 0 (0x08000022, CiA 301).
 """
 from __future__ import annotations
@@ -30,6 +32,7 @@ import can
 from canbus import ids
 from canbus.canopen.dictionaries import COB_ID_INVALID
 from canbus.canopen.od import ObjectDictionary, Value
+from canbus.canopen.pdo import PdoEngine
 from canbus.canopen.sdo import (ABORT_DEVICE_STATE, ABORT_NO_OBJECT, ABORT_NOT_MAPPABLE, ABORT_PDO_LENGTH,
                                 ABORT_VALUE_RANGE, ObjectStore, SdoAbort, SdoServer)
 from canbus.nodes.nmt import NmtCommand, NmtSlave, NmtState
@@ -57,6 +60,7 @@ class CanopenNode:
         self.node_id = node_id
         self.store = ObjectStore(dictionary, node_id)
         self.sdo = SdoServer(self.store)
+        self.pdo = PdoEngine(self.store)
         # NmtSlave needs a period > 0; with 0x1017 = 0 its beats are dropped in poll.
         self.nmt = NmtSlave(node_id, self._heartbeat_period_s(self.store[0x1017, 0]) or 1.0)
         self._outbox: list[can.Message] = []
@@ -91,16 +95,19 @@ class CanopenNode:
                 if bits > _PDO_BITS_MAX:
                     raise SdoAbort(ABORT_PDO_LENGTH, f"0x{index:04X}: {bits} bits mapped")
             elif int(value):
-                self._check_mappable(int(value))
+                self._check_mappable(int(value), receive=index < _PDO_MAPPING[1][0])
         return write
 
-    def _check_mappable(self, mapping: int) -> None:
+    def _check_mappable(self, mapping: int, receive: bool) -> None:
+        """An RPDO maps objects the PDO may write, a TPDO objects it may read."""
         index, subindex, bits = mapping >> 16, (mapping >> 8) & 0xFF, mapping & 0xFF
         try:
             entry = self.store.entry(index, subindex)
         except SdoAbort as abort:
             raise SdoAbort(ABORT_NO_OBJECT, f"mapping 0x{mapping:08X}") from abort
-        if not entry.pdo_mappable or entry.data_type.size_bytes is None or bits != 8 * entry.data_type.size_bytes:
+        access = entry.access.writable if receive else entry.access.readable
+        if (not entry.pdo_mappable or not access or entry.data_type.size_bytes is None
+                or bits != 8 * entry.data_type.size_bytes):
             raise SdoAbort(ABORT_NOT_MAPPABLE, f"mapping 0x{mapping:08X}: {entry.name}")
 
     def _cob_id_writer(self, index: int) -> Callable[[Value], None]:
@@ -123,14 +130,22 @@ class CanopenNode:
             return
         if msg.arbitration_id == ids.NMT_ID and len(msg.data) == 2:
             self._on_nmt(msg.data[0], msg.data[1])
-        elif msg.arbitration_id == self.sdo.rx_id and self.nmt.state in (NmtState.PRE_OPERATIONAL,
-                                                                         NmtState.OPERATIONAL):
-            response = self.sdo.on_message(msg)
-            if response is not None:
-                self._outbox.append(response)
+        elif msg.arbitration_id == self.sdo.rx_id:
+            if self.nmt.state in (NmtState.PRE_OPERATIONAL, NmtState.OPERATIONAL):
+                response = self.sdo.on_message(msg)
+                if response is not None:
+                    self._outbox.append(response)
+        elif self.nmt.operational:
+            # SYNC with or without its counter byte (0x1019 says which the producer sends)
+            if msg.arbitration_id == int(self.store[0x1005, 0]) & _CAN_ID_MASK and len(msg.data) <= 1:
+                self._outbox += self.pdo.sync()
+            else:
+                self.pdo.receive(msg)
 
     def _on_nmt(self, command: int, node_id: int) -> None:
         done = self.nmt.command(command, node_id)
+        if done is not None:
+            self.pdo.reset()
         if done is NmtCommand.RESET_NODE:
             self.store.reset()
             self._reset_application()
