@@ -3,10 +3,10 @@
 0x6040 controlword and 0x6041 statusword go through ``canbus.nodes.cia402.Cia402Machine``,
 the one implementation of the device-control behaviour: a written controlword
 (bits 0..3 and 7, ``ids.ctrl_from_controlword``) is evaluated at once, one
-transition per write, as the FD drive evaluates one per SYNC; the statusword
-is the state coding of ``cia402.STATE_BITS`` with bit 9 (remote). The bits
-that need the servo model (7 warning, 10 target reached, 12, 13) and the
-PDO-driven cycle are not part of this object layer yet. 0x6061 shows 0x6060,
+transition per write (SDO, or an RPDO at its SYNC), as the FD drive evaluates
+one per SYNC; the statusword is the state coding of ``cia402.STATE_BITS`` with
+bit 9 (remote). The bits that need the servo model (7 warning, 10 target
+reached, 12, 13), and the servo itself, are not part of this object layer yet. 0x6061 shows 0x6060,
 whose only accepted value is 8 (cyclic synchronous position).
 """
 from __future__ import annotations

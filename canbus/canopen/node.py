@@ -32,15 +32,14 @@ import can
 from canbus import ids
 from canbus.canopen.dictionaries import COB_ID_INVALID
 from canbus.canopen.od import ObjectDictionary, Value
-from canbus.canopen.pdo import PdoEngine
+from canbus.canopen.pdo import CAN_ID_MASK, RPDO_COMM, RPDO_MAPPING, TPDO_COMM, TPDO_MAPPING, PdoEngine
 from canbus.canopen.sdo import (ABORT_DEVICE_STATE, ABORT_NO_OBJECT, ABORT_NOT_MAPPABLE, ABORT_PDO_LENGTH,
                                 ABORT_VALUE_RANGE, ObjectStore, SdoAbort, SdoServer)
 from canbus.nodes.nmt import NmtCommand, NmtSlave, NmtState
 
-_PDO_COMM = ((0x1400, 0x15FF), (0x1800, 0x19FF))
-_PDO_MAPPING = ((0x1600, 0x17FF), (0x1A00, 0x1BFF))
+_PDO_COMM = (RPDO_COMM, TPDO_COMM)
+_PDO_MAPPING = (RPDO_MAPPING, TPDO_MAPPING)
 _PDO_BITS_MAX = 64
-_CAN_ID_MASK = 0x7FF
 _COB_ID_EXTENDED = 0x20000000       # CiA 301 COB-id bit 29: a 29-bit CAN id
 
 
@@ -95,7 +94,7 @@ class CanopenNode:
                 if bits > _PDO_BITS_MAX:
                     raise SdoAbort(ABORT_PDO_LENGTH, f"0x{index:04X}: {bits} bits mapped")
             elif int(value):
-                self._check_mappable(int(value), receive=index < _PDO_MAPPING[1][0])
+                self._check_mappable(int(value), receive=RPDO_MAPPING[0] <= index <= RPDO_MAPPING[1])
         return write
 
     def _check_mappable(self, mapping: int, receive: bool) -> None:
@@ -116,7 +115,7 @@ class CanopenNode:
             new = int(value)
             if new & _COB_ID_EXTENDED:
                 raise SdoAbort(ABORT_VALUE_RANGE, f"0x{index:04X}: 29-bit ids are not supported")
-            if not old & COB_ID_INVALID and not new & COB_ID_INVALID and (old ^ new) & _CAN_ID_MASK:
+            if not old & COB_ID_INVALID and not new & COB_ID_INVALID and (old ^ new) & CAN_ID_MASK:
                 raise SdoAbort(ABORT_VALUE_RANGE, f"0x{index:04X}: set bit 31 before changing the CAN id")
         return write
 
@@ -137,7 +136,7 @@ class CanopenNode:
                     self._outbox.append(response)
         elif self.nmt.operational:
             # SYNC with or without its counter byte (0x1019 says which the producer sends)
-            if msg.arbitration_id == int(self.store[0x1005, 0]) & _CAN_ID_MASK and len(msg.data) <= 1:
+            if msg.arbitration_id == int(self.store[0x1005, 0]) & CAN_ID_MASK and len(msg.data) <= 1:
                 self._outbox += self.pdo.sync()
             else:
                 self.pdo.receive(msg)

@@ -20,10 +20,13 @@ from canbus.canopen.dictionaries import COB_ID_INVALID
 from canbus.canopen.sdo import ObjectStore, SdoAbort
 
 _SYNCHRONOUS_MAX = 240
-_CAN_ID_MASK = 0x7FF
+CAN_ID_MASK = 0x7FF
+#: CiA 301 index ranges of the PDO communication and mapping parameters.
 RPDO_COMM = (0x1400, 0x15FF)
 TPDO_COMM = (0x1800, 0x19FF)
 MAPPING_OFFSET = 0x200      # 0x1400 -> 0x1600, 0x1800 -> 0x1A00
+RPDO_MAPPING = (RPDO_COMM[0] + MAPPING_OFFSET, RPDO_COMM[1] + MAPPING_OFFSET)
+TPDO_MAPPING = (TPDO_COMM[0] + MAPPING_OFFSET, TPDO_COMM[1] + MAPPING_OFFSET)
 
 Mapped = list[tuple[int, int, int]]     # (index, subindex, length in bytes)
 
@@ -46,7 +49,7 @@ class PdoEngine:
 
     def _valid_id(self, comm_index: int) -> int | None:
         cob_id = int(self.store[comm_index, 1])
-        return None if cob_id & COB_ID_INVALID else cob_id & _CAN_ID_MASK
+        return None if cob_id & COB_ID_INVALID else cob_id & CAN_ID_MASK
 
     def _mapped(self, comm_index: int) -> Mapped:
         map_index = comm_index + MAPPING_OFFSET
