@@ -13,6 +13,7 @@ import pytest
 
 REPO = Path(__file__).resolve().parent.parent
 DBC = REPO / "dbc" / "weld_cell.dbc"
+EDS_FILES = [REPO / "dbc" / name for name in ("weld_drive.eds", "weld_wps.eds")]
 
 
 def _run(command: list[str], cwd: Path) -> str:
@@ -30,15 +31,20 @@ def wheel_from_sdist(tmp_path_factory) -> Path:
     with tarfile.open(sdist) as archive:
         (member,) = [m for m in archive.getmembers() if m.name.endswith("/dbc/weld_cell.dbc")]
         assert archive.extractfile(member).read() == DBC.read_bytes()
+        for eds in EDS_FILES:
+            (member,) = [m for m in archive.getmembers() if m.name.endswith(f"/dbc/{eds.name}")]
+            assert archive.extractfile(member).read() == eds.read_bytes()
     _run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "-w", str(tmp / "wheel"), str(sdist)], tmp)
     (wheel,) = (tmp / "wheel").glob("weldemu-*.whl")
     return wheel
 
 
-def test_the_wheel_carries_the_dbc_and_the_c_extensions(wheel_from_sdist):
+def test_the_wheel_carries_the_dbc_the_eds_files_and_the_c_extensions(wheel_from_sdist):
     with zipfile.ZipFile(wheel_from_sdist) as wheel:
         names = wheel.namelist()
         assert wheel.read("canbus/weld_cell.dbc") == DBC.read_bytes()
+        for eds in EDS_FILES:
+            assert wheel.read(f"canbus/canopen/{eds.name}") == eds.read_bytes()
     for module in ("canbus/_payload", "canbus/nodes/_drive_bank", "firmware_py/kinematics/_nearest_core"):
         assert any(name.startswith(module + ".") and name.endswith(".so") for name in names), module
     entry_points = next(name for name in names if name.endswith(".dist-info/entry_points.txt"))
@@ -48,17 +54,18 @@ def test_the_wheel_carries_the_dbc_and_the_c_extensions(wheel_from_sdist):
     assert "[pytest11]\nweldemu = weldemu.pytest_plugin" in text
 
 
-def test_an_installed_codec_finds_its_dbc(wheel_from_sdist, tmp_path):
+def test_an_installed_codec_finds_its_dbc_and_the_eds(wheel_from_sdist, tmp_path):
     site = tmp_path / "site"
     with zipfile.ZipFile(wheel_from_sdist) as wheel:
         wheel.extractall(site)
     code = ("import canbus.codec as c; print(c.__file__); print(c.DEFAULT_DBC_PATH); "
-            "print(len(c.CellCodec().db.messages))")
+            "print(len(c.CellCodec().db.messages)); import canbus.canopen.eds as e; print(e.eds_path(e.DRIVE_EDS))")
     done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True,
                           env={**os.environ, "PYTHONPATH": str(site)}, timeout=120)
     assert done.returncode == 0, done.stderr[-2000:]
-    module_file, dbc_path, messages = done.stdout.split()
+    module_file, dbc_path, messages, eds_path = done.stdout.split()
     assert Path(module_file).is_relative_to(site) and Path(dbc_path) == site / "canbus" / "weld_cell.dbc"
+    assert Path(eds_path) == site / "canbus" / "canopen" / "weld_drive.eds"
     assert int(messages) == len(cantools.database.load_file(DBC).messages)
 
 
