@@ -23,6 +23,13 @@ import can
 from canbus.errors import UserError
 
 
+#: The log timestamp of emulated time 0: 1 000 000 000 s of Unix time (2001-09-09 01:46:40 UTC). A log
+#: from 0 trips can-utils' log2asc (a timestamp with zero seconds reads as "no start yet": the ASC header
+#: is written again before every frame of the first second); a round number reads back by eye
+#: (1000000012.345678 is 12.345678 s emulated) and keeps the microseconds exact in a double.
+LOG_EPOCH_S = 1_000_000_000.0
+
+
 class FrameRecorder(can.Listener):
     """A ``can.Listener`` writing frames to ``path`` with a python-can ``Logger``.
 

@@ -13,6 +13,7 @@ import can
 import numpy as np
 
 from canbus.codec import CellCodec
+from canbus.io import LOG_EPOCH_S
 from firmware_py.kinematics import builtin_robot
 from weldemu.cli import main
 
@@ -99,5 +100,5 @@ def run_program(tmp_path: Path, program: Path, *flags: str) -> Run:
     frames = []
     for msg in can.LogReader(str(log)):
         name, signals = CODEC.decode(msg, decode_choices=False)
-        frames.append((round(msg.timestamp, 6), name, signals))
+        frames.append((round(msg.timestamp - LOG_EPOCH_S, 6), name, signals))
     return Run(code, json.loads(report.read_text()), frames)

@@ -1,6 +1,9 @@
 """Logging and replay through python-can's Logger/LogReader (.log, .asc, .blf)."""
 from __future__ import annotations
 
+import os
+import shutil
+import subprocess
 import time
 
 import can
@@ -9,7 +12,7 @@ import pytest
 from canbus.bus import open_bus
 from canbus.codec import CellCodec
 from canbus.errors import UserError
-from canbus.io import FrameRecorder, read_log, replay
+from canbus.io import LOG_EPOCH_S, FrameRecorder, read_log, replay
 from run_log import write_program
 from weldemu.cli import main
 
@@ -141,4 +144,25 @@ def test_two_lockstep_runs_of_one_program_log_the_same_bytes(tmp_path):
         assert main(["run", str(program), "--quiet", "--log", str(log)]) == 0
         logs.append(log.read_bytes())
     assert logs[0] == logs[1]
-    assert {line.split()[1] for line in logs[0].decode().splitlines()} == {"weldcell"}
+    lines = logs[0].decode().splitlines()
+    assert {line.split()[1] for line in lines} == {"weldcell"}
+    # Emulated time 0 is logged at the documented epoch (log2asc needs a non-zero start), 1 ms a tick.
+    assert lines[0].startswith(f"({LOG_EPOCH_S:.6f}) ") and LOG_EPOCH_S == 1_000_000_000
+    assert any(line.startswith("(1000000000.001000) weldcell 080#") for line in lines)
+
+
+def test_can_utils_log2asc_reads_a_run_log_with_one_header(tmp_path):
+    """can-utils' log2asc takes a weldemu log as a candump log: one ASC header (a log from t = 0 had one
+    before every frame of the first second), and python-can reads the ASC back frame for frame."""
+    log2asc = shutil.which("log2asc")
+    if log2asc is None:
+        if os.environ.get("CI") == "true":      # tools/test_all.sh installs can-utils on CI
+            pytest.fail("log2asc (can-utils) is not installed")
+        pytest.skip("log2asc (can-utils) is not installed")
+    log, asc = tmp_path / "run.log", tmp_path / "run.asc"
+    assert main(["run", str(write_program(tmp_path, length_mm=2.0)), "--quiet", "--log", str(log)]) == 0
+    subprocess.run([log2asc, "-I", str(log), "-O", str(asc), "weldcell"], check=True)
+    assert sum(line.startswith("date ") for line in asc.read_text().splitlines()) == 1
+    logged, converted = list(read_log(log)), list(read_log(asc))
+    assert [(m.arbitration_id, bytes(m.data)) for m in converted] == [(m.arbitration_id, bytes(m.data)) for m in logged]
+    assert converted[-1].timestamp == pytest.approx(logged[-1].timestamp - logged[0].timestamp, abs=1e-6)

@@ -14,6 +14,7 @@ from pathlib import Path
 import can
 import pytest
 
+from canbus.io import LOG_EPOCH_S
 from weldemu.cli import main as cli_main
 
 REPO = Path(__file__).resolve().parent.parent
@@ -132,7 +133,7 @@ def test_wrong_program_fails_on_the_amplitude(captures, capsys):
 
 def test_dropped_drive_fails_on_lost_answers(captures, capsys):
     syncs_after_drop = sum(1 for m in can.LogReader(str(captures["drop"]))
-                           if m.arbitration_id == 0x080 and m.timestamp >= DROP_AT_S)
+                           if m.arbitration_id == 0x080 and m.timestamp - LOG_EPOCH_S >= DROP_AT_S)
     code, doc = _verdicts(capsys, captures["drop"], "--program", captures["program"])
     assert code == 1
     failed = _failed(doc)

@@ -19,7 +19,7 @@ from collections.abc import Sequence
 from canbus.bus import DEFAULT_CHANNELS, DEFAULT_INTERFACE, IN_PROCESS_INTERFACES, bus_from_args, configured_interface, open_bus
 from canbus.codec import CellCodec
 from canbus.errors import UserError
-from canbus.io import FrameRecorder
+from canbus.io import LOG_EPOCH_S, FrameRecorder
 from canbus.nodes.drive import DriveConfig
 from canbus.nodes.base import CanNode
 from canbus.nodes.faults import FaultSpec, parse_faults
@@ -86,7 +86,7 @@ class Cell:
             raise
 
     def _log_time(self) -> float:
-        return self._current.now_s() if self._current is not None else 0.0
+        return LOG_EPOCH_S + (self._current.now_s() if self._current is not None else 0.0)
 
     def controller(self, plan: FlightPlan, clock: TickClock, *, lockstep: bool) -> Controller:
         """A controller for ``plan`` on this cell, ticking on ``clock``. In-process nodes are built fresh

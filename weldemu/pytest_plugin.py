@@ -85,7 +85,7 @@ def weldemu_run(request: pytest.FixtureRequest, tmp_path: Path) -> Callable[...,
     def run(program: str | Path, *flags: str) -> WeldRun:
         # Imported here: a project's pytest start-up does not pay for the emulator unless a test runs one.
         from canbus.codec import CellCodec, FrameRejected
-        from canbus.io import read_log
+        from canbus.io import LOG_EPOCH_S, read_log
         from firmware_py.program import load_program
         from weldemu.cli import main
         from weldemu.inspect.analysis import inspect_log
@@ -106,7 +106,7 @@ def weldemu_run(request: pytest.FixtureRequest, tmp_path: Path) -> Callable[...,
             except FrameRejected:
                 rejected += 1
                 continue
-            frames.append(Frame(round(msg.timestamp, 6), name, signals))
+            frames.append(Frame(round(msg.timestamp - LOG_EPOCH_S, 6), name, signals))
         plan = load_program(program)
         checks = run_checks(inspect_log(log_path, plan.robot.build(), plan))
         return WeldRun(exit_code, json.loads(report_path.read_text()), log_path, frames, rejected, checks)

@@ -7,7 +7,9 @@ checks of a receiver). Raw values (``decode_choices=False``): enumerations
 are their integers, positions rad, currents A, voltages V.
 
 Result: one :class:`Table` per DBC message name. A table holds one numpy
-column per signal plus ``t_s`` (the log's timestamp, s) and ``index`` (the
+column per signal plus ``t_s`` (s from the log's first frame, whose own
+timestamp is ``LogData.start_s``: a weldemu log's emulated epoch, a candump
+capture's Unix time) and ``index`` (the
 frame's position in the file, 0-based: the order a receiver saw frames in,
 which the answer matching uses because emulated logs stamp a tick's frames
 with equal times). Frames a receiver would drop are counted by reason, not
@@ -37,8 +39,8 @@ class LogData:
 
     path: Path
     frame_count: int
-    first_t_s: float
-    last_t_s: float
+    start_s: float                           # timestamp of the first frame, as in the file
+    last_t_s: float                          # of the last frame, from the first
     tables: dict[str, Table]
     counts: Counter[str]                     # frames per message name (rejected ones included)
     rejected: Counter[str]                   # rejection reason -> frames
@@ -47,7 +49,7 @@ class LogData:
 
     @property
     def duration_s(self) -> float:
-        return self.last_t_s - self.first_t_s if self.frame_count else 0.0
+        return self.last_t_s
 
     def table(self, name: str) -> Table:
         """Columns of message ``name``; an empty table (every column length 0) if absent."""
@@ -76,13 +78,13 @@ def decode_log(path: str | Path, codec: CellCodec) -> LogData:
     rejected: Counter[str] = Counter()
     examples: list[str] = []
     error_frames = 0
-    first_t_s = last_t_s = 0.0
+    start_s = last_t_s = 0.0
     index = -1
     try:
         for index, msg in enumerate(read_log(path)):
             if index == 0:
-                first_t_s = msg.timestamp
-            last_t_s = msg.timestamp
+                start_s = msg.timestamp
+            t_s = last_t_s = msg.timestamp - start_s
             if msg.is_error_frame:
                 error_frames += 1
                 continue
@@ -93,16 +95,16 @@ def decode_log(path: str | Path, codec: CellCodec) -> LogData:
             except FrameRejected as exc:
                 rejected[exc.rejection.reason.value] += 1
                 if len(examples) < MAX_REJECTION_EXAMPLES:
-                    examples.append(f"t={msg.timestamp:.6f} s: {exc.rejection.detail}")
+                    examples.append(f"t={t_s:.6f} s: {exc.rejection.detail}")
                 continue
             signal_names.setdefault(decoded_name, tuple(signals))
-            rows[decoded_name].append((msg.timestamp, index, *signals.values()))
+            rows[decoded_name].append((t_s, index, *signals.values()))
     except UserError:
         raise
     except (OSError, ValueError, EOFError, UnicodeDecodeError) as exc:
         raise UserError(f"log: cannot read {path}: {exc}") from None
     tables = {name: _columns(r, signal_names[name]) for name, r in rows.items()}
-    return LogData(Path(path), index + 1, first_t_s, last_t_s, tables, counts, rejected, examples, error_frames)
+    return LogData(Path(path), index + 1, start_s, last_t_s, tables, counts, rejected, examples, error_frames)
 
 
 def _columns(rows: list[tuple[object, ...]], signals: tuple[str, ...]) -> Table:
