@@ -20,7 +20,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="built-in arm for FK without --program (default ninh2022, TCP = flange)")
     parser.add_argument("--program", type=Path, metavar="PROGRAM.toml",
                         help="weld program: its robot and tool for FK, its seams and settings for comparison")
-    parser.add_argument("--plot", type=Path, metavar="OUT.png", help="write a figure of path, weave, joints, SYNC")
+    parser.add_argument("--plot", type=Path, metavar="DIR",
+                        help="write the figures into DIR (created if missing): path.png, offsets.png, process.png, "
+                             "seam_position.png, timing.png, and cross_section.png for several passes "
+                             "(docs/inspect.md, Plots)")
     parser.add_argument("--json", action="store_true", help="print the inspection as JSON instead of text")
     parser.add_argument("--check", action="store_true",
                         help="judge the capture (bus, arc ends, and with --program the measured figures "
@@ -44,11 +47,12 @@ def main(args: argparse.Namespace) -> int:
         robot = program.robot.build() if program is not None else builtin_robot(args.robot or "ninh2022")
     except KinematicsError as exc:
         raise UserError(f"robot: {exc}") from None
-    ins = inspect_log(args.log, robot, program, args.dbc)
     if args.plot is not None:
-        from weldemu.inspect.plot import plot_inspection
+        from weldemu.inspect.plot import prepare_plot_dir, write_plots
 
-        plot_inspection(ins, args.plot)
+        prepare_plot_dir(args.plot)   # before the inspection: an unwritable directory fails at once
+    ins = inspect_log(args.log, robot, program, args.dbc)
+    written = write_plots(ins, args.plot) if args.plot is not None else []
     checks = run_checks(ins) if args.check else None
     if args.json:
         print(json.dumps(to_dict(ins, checks), indent=1))
@@ -56,6 +60,6 @@ def main(args: argparse.Namespace) -> int:
         print(format_text(ins))
         if checks is not None:
             print("\n".join(check_lines(checks)))
-        if args.plot is not None:
-            print(f"wrote {args.plot}")
+        if written:
+            print(f"wrote {', '.join(p.name for p in written)} to {args.plot}")
     return 1 if checks is not None and not all(c.passed for c in checks) else 0

@@ -20,7 +20,8 @@ Reference (the carrier) and lateral offset, per stitch weld interval
   the arc length s, the carrier point and T there.
 - Lateral direction W = (T × A)/|T × A| with A the FK tool z axis of the
   sample (the weave generator's convention: +W = left of travel for a
-  torch pointing down). Lateral offset = (p − carrier)·W.
+  torch pointing down). Lateral offset = (p − carrier)·W; normal (height)
+  offset = (p − carrier)·(T × W), up along the torch, away from the work.
 - With a seam the centre offsets in the groove frame (y across/left, z up
   from the root) of (p − carrier): the median over whole weave cycles of
   each cycle's mid-range (max + min)/2, or the median of the samples
@@ -134,13 +135,16 @@ class Reference:
 
     s_mm: Array          # along the carrier
     lateral_mm: Array    # along W = T x A
+    normal_mm: Array     # along T x W: up, away from the work
     groove_y_mm: Array | None   # seam only: along the groove frame y (left)
     groove_z_mm: Array | None   # seam only: along the groove frame z (up from the root)
 
 
-def _lateral_axes(tangent: Array, tool_z: Array) -> Array:
+def _lateral_normal_mm(rel_mm: Array, tangent: Array, tool_z: Array) -> tuple[Array, Array]:
+    """Offsets of ``rel_mm`` along W = T x A / |T x A| and along T x W (a unit vector: T ⊥ W)."""
     w = np.cross(tangent, tool_z)
-    return w / np.linalg.norm(w, axis=-1, keepdims=True)
+    w /= np.linalg.norm(w, axis=-1, keepdims=True)
+    return np.sum(rel_mm * w, axis=1), np.sum(rel_mm * np.cross(tangent, w), axis=1)
 
 
 def line_reference(pos_mm: Array, tool_z: Array, anchors_mm: Array | None = None) -> Reference:
@@ -153,8 +157,7 @@ def line_reference(pos_mm: Array, tool_z: Array, anchors_mm: Array | None = None
     _, _, vt = np.linalg.svd(fitted - centroid, full_matrices=False)
     t = vt[0] if (pos_mm[-1] - pos_mm[0]) @ vt[0] >= 0 else -vt[0]
     rel = pos_mm - centroid
-    w = _lateral_axes(np.broadcast_to(t, tool_z.shape), tool_z)
-    return Reference(rel @ t, np.sum(rel * w, axis=1), None, None)
+    return Reference(rel @ t, *_lateral_normal_mm(rel, np.broadcast_to(t, tool_z.shape), tool_z), None, None)
 
 
 def cycle_centroids(t_s: Array, pos_mm: Array, cycles: WeaveCycles) -> Array:
@@ -191,8 +194,7 @@ def seam_reference(seam: Seam, pos_mm: Array, tool_z: Array) -> Reference:
     s = project_on_seam(seam, pos_mm)
     rel = pos_mm - seam.positions_mm(s)
     frames = seam.groove_frames(s)
-    w = _lateral_axes(frames[..., :, 0], tool_z)
-    return Reference(s, np.sum(rel * w, axis=1), np.sum(rel * frames[..., :, 1], axis=1),
+    return Reference(s, *_lateral_normal_mm(rel, frames[..., :, 0], tool_z), np.sum(rel * frames[..., :, 1], axis=1),
                      np.sum(rel * frames[..., :, 2], axis=1))
 
 
@@ -299,7 +301,9 @@ class StitchMeasurement:
     centre_y_mm: float | None      # groove frame offsets (seam reference only)
     centre_z_mm: float | None
     t_s: Array                     # the samples, for plots
+    s_mm: Array                    # carrier arc length (seam: from its start; line: from the fit's centroid)
     lateral_mm: Array
+    normal_mm: Array
 
 
 def measure_stitch(path: TcpPath, stitch: int, run: ArcRun, seam: Seam | None = None) -> StitchMeasurement | None:
@@ -324,7 +328,7 @@ def measure_stitch(path: TcpPath, stitch: int, run: ArcRun, seam: Seam | None = 
         stitch, float(t[0]), float(t[-1] - t[0]), float(ref.s_mm[-1] - ref.s_mm[0]),
         float(ref.s_mm[0]) if on_seam else None, float(ref.s_mm[-1]) if on_seam else None, speed, cycles,
         _centre(t, ref.groove_y_mm, cycles) if on_seam else None,
-        _centre(t, ref.groove_z_mm, cycles) if on_seam else None, t, ref.lateral_mm)
+        _centre(t, ref.groove_z_mm, cycles) if on_seam else None, t, ref.s_mm, ref.lateral_mm, ref.normal_mm)
 
 
 def _centre(t_s: Array, offset_mm: Array, cycles: WeaveCycles) -> float:
