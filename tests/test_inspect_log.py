@@ -140,11 +140,11 @@ def test_other_python_can_format(log_path, tmp_path):
 
 
 def test_cli_json_and_plot(log_path, tmp_path, capsys):
-    png = tmp_path / "out.png"
-    assert cli_main(["inspect", str(log_path), "--json", "--plot", str(png)]) == 0
-    doc = json.loads(capsys.readouterr().out)
+    figs = tmp_path / "figs"
+    assert cli_main(["inspect", str(log_path), "--json", "--plot", str(figs)]) == 0
+    doc = json.loads(capsys.readouterr().out)   # the figures' names are not printed into the JSON
     assert doc["lost_total"] == 3 and len(doc["stitches"]) == 3 and len(doc["passes"]) == 2
-    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert (figs / "path.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 @pytest.mark.parametrize("argv, needle", [
