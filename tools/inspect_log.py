@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""candump inspection: weldemu inspect LOG [--program P] [--plot out.png] [--json] (a thin entry point; the logic lives in weldemu)."""
+"""candump inspection: weldemu inspect LOG [--program P] [--plot DIR] [--json] (a thin entry point; the logic lives in weldemu)."""
 import sys
 from pathlib import Path
 

@@ -72,6 +72,17 @@ def _mark_faults(axes: list[Axes], ins: Inspection) -> None:
         seen.add(m.kind)
 
 
+def _label_welds(ax: Axes, ins: Inspection) -> None:
+    """``P<n>`` at each pass's start on a time axis (several passes), else ``S<n>`` at each stitch's arc start;
+    the axis gets 15 % headroom for them."""
+    marks = ([(p.start_s, f"P{p.number}") for p in ins.passes] if len(ins.passes) > 1 else
+             [(s.arc_established_s, f"S{s.number}") for s in ins.timeline.stitches])
+    lo, hi = ax.get_ylim()
+    ax.set_ylim(lo, hi + 0.15 * (hi - lo))
+    for t_s, text in marks:
+        ax.text(t_s, 0.98, text, transform=ax.get_xaxis_transform(), va="top", fontsize=8, color="0.25")
+
+
 def _no_data(ax: Axes, text: str) -> None:
     ax.text(0.5, 0.5, text, ha="center", va="center", transform=ax.transAxes, color="0.4")
 
@@ -191,6 +202,7 @@ def _process_figure(ins: Inspection) -> Figure:
         ax_state.legend([plt.Rectangle((0, 0), 1, 1, color=c) for c, _ in legend], [n for _, n in legend],
                         loc="upper left", bbox_to_anchor=(1.0, 1.6), fontsize=7, ncol=2)
     _mark_faults(list(axes), ins)
+    _label_welds(axes[0], ins)
     axes[0].legend(loc="upper left", bbox_to_anchor=(1.0, 1.0), fontsize=8)
     axes[0].set_title("arc process: commanded (dashed) against measured by the power source")
     ax_state.set_xlabel("t (s)")
@@ -218,6 +230,7 @@ def _seam_position_figure(ins: Inspection) -> Figure:
     else:
         _no_data(ax_s, "no weld in the log")
     _mark_faults([ax_s, ax_v], ins)
+    _label_welds(ax_s, ins)
     on_seam = any(sp.on_program_seam for sp in positions)
     ax_s.set(title="seam position of the TCP from each pass's first ARC_ON to its last arc out (grey: arc off)",
              ylabel="seam distance (mm)" if on_seam else "distance along the stitch line (mm)")
@@ -231,43 +244,44 @@ def _seam_position_figure(ins: Inspection) -> Figure:
 
 def _timing_figure(ins: Inspection) -> Figure:
     tm = series.timing(ins)
+    bus = ins.bus
     fig = plt.figure(figsize=(14, 7), layout="constrained")
     grid = fig.add_gridspec(2, 2, height_ratios=(1, 2) if tm.lockstep else (1, 1))
-    ax_track = fig.add_subplot(grid[1, :])
-    if tm.lockstep or not tm.sync_interval_s.size:
+    counts = (f"answers lost {bus.lost_total}, late {bus.late_total}; SYNC gaps {len(bus.sync_gaps)}, "
+              f"slots missing {bus.sync_missing}")
+    if tm.lockstep or tm.period_s is None:
+        ax_track = fig.add_subplot(grid[1, :])
         ax = fig.add_subplot(grid[0, :])
         ax.axis("off")
-        if tm.sync_interval_s.size:
-            latencies = np.concatenate([v for v in tm.answer_latency_s.values()]) if tm.answer_latency_s else []
-            lat = (f"drive answers {np.min(latencies) * 1e3:.3f} to {np.max(latencies) * 1e3:.3f} ms after their SYNC"
-                   if len(latencies) else "no drive answers")
-            text = (f"lockstep: all {tm.sync_interval_s.size} SYNC intervals are "
-                    f"{np.median(tm.sync_interval_s) * 1e3:.3f} ms (spread "
-                    f"{np.ptp(tm.sync_interval_s) * 1e9:.1f} ns): an emulated log on the tick grid, no jitter to "
-                    f"show\n{lat}; lost {ins.bus.lost_total}, late {ins.bus.late_total}, "
-                    f"missing SYNC slots {ins.bus.sync_missing}")
+        if tm.period_s is not None:
+            latencies = np.concatenate(list(tm.answer_latency_s.values()))
+            answers = (f"drive answers {latencies.min() * 1e3:.3f} to {latencies.max() * 1e3:.3f} ms after their "
+                       f"SYNC" if latencies.size else "no drive answers")
+            text = (f"lockstep: every SYNC interval is a whole number of {tm.period_s * 1e3:.3f} ms periods "
+                    f"(within {series.LOCKSTEP_SPREAD_S * 1e6:g} µs): an emulated log on the tick grid, no jitter "
+                    f"to show\n{answers}; {counts}")
         else:
             text = "no SYNC frames in the log"
         ax.text(0.5, 0.5, text, ha="center", va="center", fontsize=11, transform=ax.transAxes)
     else:
-        ax_t = fig.add_subplot(grid[0, 0])
-        ax_h = fig.add_subplot(grid[0, 1])
+        ax_t, ax_h = fig.add_subplot(grid[0, 0]), fig.add_subplot(grid[0, 1])
+        ax_l, ax_track = fig.add_subplot(grid[1, 0]), fig.add_subplot(grid[1, 1])
         k = _step(len(tm.sync_t_s))
         ax_t.plot(tm.sync_t_s[::k], tm.sync_interval_s[::k] * 1e6, ".", ms=1.5, color="tab:purple")
-        ax_t.set(title=f"SYNC interval ({len(ins.bus.sync_gaps)} gaps, {ins.bus.sync_missing} slots missing)",
-                 xlabel="t (s)", ylabel="interval (µs)")
-        ax_h.hist(tm.sync_interval_s * 1e6, bins=100, histtype="step", log=True, color="tab:purple",
-                  label="SYNC interval")
+        ax_t.set(title=f"SYNC interval ({counts})", xlabel="t (s)", ylabel="interval (µs)")
+        core = series.without_gaps(tm)
+        ax_h.hist(core * 1e6, bins=100, log=True, color="tab:purple")
+        ax_h.set(title=f"SYNC interval histogram ({tm.sync_interval_s.size - core.size} gaps left out)",
+                 xlabel="interval (µs)", ylabel="count")
         for joint, lat in tm.answer_latency_s.items():
             if lat.size:
-                ax_h.hist(lat * 1e6, bins=100, histtype="step", log=True, lw=0.8, label=f"drive {joint} answer")
-        ax_h.set(title=f"intervals and answer latencies (lost {ins.bus.lost_total}, late {ins.bus.late_total})",
-                 xlabel="µs", ylabel="count")
-        ax_h.legend(fontsize=7)
+                ax_l.hist(lat * 1e6, bins=100, histtype="step", log=True, lw=0.8, label=f"drive {joint}")
+        ax_l.set(title="drive answer latency (answer − SYNC time)", xlabel="latency (µs)", ylabel="count")
+        ax_l.legend(fontsize=7, ncol=2)
     if tm.tracking_t_s.size:
         k = _step(len(tm.tracking_t_s))
         ax_track.plot(tm.tracking_t_s[::k], tm.tracking_error_mm[::k] * 1000.0, color="tab:orange", lw=0.6)
-        ax_track.set_ylim(0, max(1.0, 1.1 * float(tm.tracking_error_mm.max()) * 1000.0))
+        ax_track.set_ylim(-0.05, max(1.0, 1.1 * float(tm.tracking_error_mm.max()) * 1000.0))
     else:
         _no_data(ax_track, "needs JointSetpoints and complete drive feedback")
     _mark_faults([ax_track], ins)

@@ -20,8 +20,9 @@ the controller commanded) when the log has one, else the drive feedback.
 - Seam position: the carrier arc length of every sample from a pass's first
   ARC_ON to its last arc out (the program's seam with ``--program``, else
   the line fitted to the pass's welded samples, 0 at the first of them).
-- Timing: lockstep when the SYNC intervals spread less than
-  ``LOCKSTEP_SPREAD_S`` (an emulated log stamps every tick on the grid).
+- Timing: lockstep when every SYNC interval is a whole number of periods
+  (the median interval) within ``LOCKSTEP_SPREAD_S``: an emulated log stamps
+  every tick on the grid; a missing SYNC is a gap of two periods, not jitter.
 """
 from __future__ import annotations
 
@@ -35,7 +36,7 @@ from canbus.ids import ArcMode
 from weldemu.inspect.analysis import Inspection
 from weldemu.inspect.frames import LogData
 from weldemu.inspect.path import StitchMeasurement, TcpPath, line_reference, project_on_seam
-from weldemu.inspect.summary import match_answers
+from weldemu.inspect.summary import GAP_FACTOR, match_answers
 from weldemu.inspect.timeline import ArcRun, StitchEnd
 
 Array = NDArray[np.float64]
@@ -294,6 +295,7 @@ def seam_speed_mm_s(t_s: Array, s_mm: Array, window_s: float) -> Array:
 class Timing:
     sync_t_s: Array                 # time of the SYNC ending each interval
     sync_interval_s: Array
+    period_s: float | None          # the median interval
     lockstep: bool
     answer_latency_s: dict[int, Array]   # joint -> answer time − SYNC time, answered SYNCs
     tracking_t_s: Array             # |TCP(feedback) − TCP(setpoint)| at the SYNC times
@@ -309,14 +311,21 @@ def timing(ins: Inspection) -> Timing:
         row = match_answers(sync, df, f"DF{j}_Counter")
         ok = row >= 0
         latency[j] = df["t_s"][row[ok]] - sync["t_s"][ok] if ok.any() else np.zeros(0)
-    lockstep = bool(intervals.size) and float(np.ptp(intervals)) < LOCKSTEP_SPREAD_S
+    lockstep, period_s = False, float(np.median(intervals)) if intervals.size else None
+    if period_s:
+        lockstep = float(np.max(np.abs(intervals - period_s * np.round(intervals / period_s)))) < LOCKSTEP_SPREAD_S
     sp, fb = ins.setpoint_path, ins.feedback_path
     if sp is not None and fb is not None:
         on_sp = np.stack([np.interp(fb.t_s, sp.t_s, sp.pos_mm[:, i]) for i in range(3)], axis=1)
         track_t, track = fb.t_s, np.linalg.norm(fb.pos_mm - on_sp, axis=1)
     else:
         track_t, track = np.zeros(0), np.zeros(0)
-    return Timing(sync["t_s"][1:], intervals, lockstep, latency, track_t, track)
+    return Timing(sync["t_s"][1:], intervals, period_s, lockstep, latency, track_t, track)
+
+
+def without_gaps(tm: Timing) -> Array:
+    """The SYNC intervals that are not gaps (above ``GAP_FACTOR`` periods): the jitter distribution."""
+    return tm.sync_interval_s[tm.sync_interval_s <= GAP_FACTOR * tm.period_s] if tm.period_s else np.zeros(0)
 
 
 # ---- multipass cross-section ----------------------------------------------------------------------
