@@ -2,18 +2,25 @@
 
 Captures come from ``weldemu run`` of short programs written here.
 Expectations are the programs' own numbers (weave amplitude, currents, seam
-length, back-step and restart overlap, tick period), the multipass planner's
+length, back-step and restart overlap, tick period), the synthetic log's
+constants (tests/inspect_synthetic.py), the multipass planner's
 worked example of docs/multipass.md, and the exit statuses of
 docs/inspect.md; never values computed by the plotting code.
 """
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
+import can
 import numpy as np
 import pytest
 
+sys.path.insert(0, str(Path(__file__).parent))
+import inspect_synthetic as syn
+
 from canbus.ids import ArcMode
+from firmware_py.kinematics import builtin_robot
 from firmware_py.program import load_program
 from weldemu.cli import main as cli_main
 from weldemu.inspect import series
@@ -248,3 +255,25 @@ def test_cli_unwritable_plot_directory_is_one_line(captures, tmp_path, capsys, w
     assert cli_main(["inspect", str(captures["weave"][0]), "--plot", str(target)]) == 2
     err = capsys.readouterr().err.strip()
     assert "--plot" in err and len(err.splitlines()) == 1
+
+
+def test_timing_lockstep_with_a_gap_and_jitter_without(tmp_path):
+    """The synthetic log (tests/inspect_synthetic.py) misses one SYNC: still lockstep, the gap two periods.
+    The same frames with every tick shifted by seeded 20 µs noise are not."""
+    exact, jittered = tmp_path / "exact.log", tmp_path / "jittered.log"
+    syn.write_log(exact)
+    rng = np.random.default_rng(7)
+    shift_s = 0.0
+    with can.LogReader(str(exact)) as reader, can.Logger(str(jittered)) as writer:
+        for msg in reader:
+            if msg.arbitration_id == 0x080:   # SYNC opens each tick: shift the whole tick
+                shift_s = rng.normal(0.0, 20e-6)
+            msg.timestamp += shift_s
+            writer(msg)
+    robot = builtin_robot("ninh2022")
+    tm = series.timing(inspect_log(exact, robot))
+    assert tm.lockstep and tm.period_s == pytest.approx(syn.TICK_S, abs=1e-9)
+    assert np.sum(np.round(tm.sync_interval_s / syn.TICK_S) == 2) == 1
+    tj = series.timing(inspect_log(jittered, robot))
+    assert not tj.lockstep
+    assert series.without_gaps(tj).size == tj.sync_interval_s.size - 1

@@ -29,7 +29,6 @@ from canbus.nodes.wps import WpsState
 from weldemu.inspect import series
 from weldemu.inspect.analysis import Inspection
 
-FIGURE_NAMES = ("path", "offsets", "process", "seam_position", "timing", "cross_section")
 DPI = 100
 MAX_PLOT_POINTS = 200_000        # decimation keeps long logs quick to draw; 1 ms samples below this are kept
 OFFSET_MIN_SPAN_MM = 0.1         # the 1 µrad joint quantisation is < 1 µm of TCP: never shown as an oscillation
@@ -96,15 +95,16 @@ def _path_figure(ins: Inspection) -> Figure:
         _no_data(ax, "no TCP path in the log")
         return fig
     welded = view.pass_number > 0
-    u_span, v_span = (float(np.ptp(x[welded])) if welded.any() else 1.0 for x in (view.u_mm, view.v_mm))
+    u_span, v_span = (float(np.ptp(x[welded] if welded.any() else x)) for x in (view.u_mm, view.v_mm))
     # equal aspect: the figure's height follows the seam's across/along extent, within readable bounds
     fig, ax = plt.subplots(figsize=(13, float(np.clip(2.0 + 11.0 * v_span / max(u_span, 1e-9), 3.5, 9.0))),
                            layout="constrained")
     k = _step(len(view.u_mm))
     u, v, passes = view.u_mm[::k], view.v_mm[::k], view.pass_number[::k]
-    on_plane = np.abs(view.off_plane_mm[::k]) <= PLANE_BAND_MM
+    # without a weld there is no seam plane: the plane of the whole path, every sample
+    on_plane = np.abs(view.off_plane_mm[::k]) <= PLANE_BAND_MM if welded.any() else np.ones(len(u), dtype=bool)
     ax.plot(np.where(on_plane, u, np.nan), np.where(on_plane, v, np.nan), color=AIR_COLOUR, lw=0.6,
-            label="arc off in the seam plane (gaps, back-ups)")
+            label="arc off in the seam plane (gaps, back-ups)" if welded.any() else "TCP, arc off")
     for p in ins.passes:
         on = passes == p.number
         ax.plot(np.where(on, u, np.nan), np.where(on, v, np.nan), color=_colour(p.number), lw=1.0,
@@ -118,8 +118,10 @@ def _path_figure(ins: Inspection) -> Figure:
                     textcoords="offset points", ha="center", fontsize=8,
                     arrowprops={"arrowstyle": "-", "color": "0.5", "lw": 0.5})
     source = "setpoints" if ins.setpoint_path is not None else "drive feedback"
-    ax.set(title=f"TCP path in the seam plane ({source}; moves more than {PLANE_BAND_MM:g} mm off the plane "
-                 f"omitted; S = arc start, r = arc-loss restart)",
+    title = (f"TCP path in the seam plane ({source}; moves more than {PLANE_BAND_MM:g} mm off the plane "
+             f"omitted; S = arc start, r = arc-loss restart)" if welded.any() else
+             f"no weld in the log: the TCP path ({source}) in the plane of its principal directions")
+    ax.set(title=title,
            xlabel="along the seam (mm)", ylabel="across, + = left of travel (mm)")
     fig.legend(loc="outside lower center", fontsize=8, ncol=4)
     return fig
@@ -322,7 +324,7 @@ FIGURES = {"path": _path_figure, "offsets": _offsets_figure, "process": _process
 def prepare_plot_dir(directory: Path) -> None:
     """Create ``directory`` (parents too); ``UserError`` naming it if that fails or it is not writable."""
     if directory.suffix.lower() == ".png":
-        raise UserError(f"--plot: takes a directory for {', '.join(n + '.png' for n in FIGURE_NAMES)}; "
+        raise UserError(f"--plot: takes a directory for {', '.join(n + '.png' for n in FIGURES)}; "
                         f"got the file name {directory}")
     try:
         directory.mkdir(parents=True, exist_ok=True)

@@ -46,6 +46,7 @@ LOCKSTEP_SPREAD_S = 1e-6      # real captures jitter by µs and more; float nois
 
 
 def plot_path(ins: Inspection) -> TcpPath | None:
+    """The path the figures use: what the controller commanded, else what the drives reported."""
     return ins.setpoint_path or ins.feedback_path
 
 
