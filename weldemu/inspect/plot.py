@@ -102,7 +102,8 @@ def _path_figure(ins: Inspection) -> Figure:
     k = _step(len(view.u_mm))
     u, v, passes = view.u_mm[::k], view.v_mm[::k], view.pass_number[::k]
     # without a weld there is no seam plane: the plane of the whole path, every sample
-    on_plane = np.abs(view.off_plane_mm[::k]) <= PLANE_BAND_MM if welded.any() else np.ones(len(u), dtype=bool)
+    on_plane = ((np.abs(view.off_plane_mm[::k]) <= PLANE_BAND_MM) & view.in_pass[::k] if welded.any()
+                else np.ones(len(u), dtype=bool))
     ax.plot(np.where(on_plane, u, np.nan), np.where(on_plane, v, np.nan), color=AIR_COLOUR, lw=0.6,
             label="arc off in the seam plane (gaps, back-ups)" if welded.any() else "TCP, arc off")
     for p in ins.passes:
@@ -118,8 +119,8 @@ def _path_figure(ins: Inspection) -> Figure:
                     textcoords="offset points", ha="center", fontsize=8,
                     arrowprops={"arrowstyle": "-", "color": "0.5", "lw": 0.5})
     source = "setpoints" if ins.setpoint_path is not None else "drive feedback"
-    title = (f"TCP path in the seam plane ({source}; moves more than {PLANE_BAND_MM:g} mm off the plane "
-             f"omitted; S = arc start, r = arc-loss restart)" if welded.any() else
+    title = (f"TCP path in the seam plane ({source}; arc off: only moves along the seam within a pass; "
+             f"S = arc start, r = arc-loss restart)" if welded.any() else
              f"no weld in the log: the TCP path ({source}) in the plane of its principal directions")
     ax.set(title=title,
            xlabel="along the seam (mm)", ylabel="across, + = left of travel (mm)")
@@ -170,7 +171,7 @@ def _offsets_figure(ins: Inspection) -> Figure:
         else:
             _no_data(ax, "no weave cycles")
         ax.set_xlim(0.0, 1.0)
-    ax_fl.set_title(f"one weave cycle ({sum(f.cycles for f in folds)} folded, line: median)" if folds
+    ax_fl.set_title(f"one cycle: {sum(f.cycles for f in folds)} folded, line = median" if folds
                     else "one weave cycle")
     ax_fn.set_xlabel("cycle phase (from the upward centre crossing)")
     if folds and several:

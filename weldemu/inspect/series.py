@@ -82,6 +82,7 @@ class PlaneView:
     u_mm: Array                  # along the seam's principal direction, 0 at the first welded sample
     v_mm: Array                  # across it, in the plane
     off_plane_mm: Array          # distance from the plane (approach lifts and air moves leave it)
+    in_pass: NDArray[np.bool_]   # from a pass's first ARC_ON to its last arc out (stitch gaps, back-ups)
     pass_number: NDArray[np.int64]
     stitch_labels: tuple[Label, ...]   # at the start of each arc run: "S2", a restart "S2 r1"
 
@@ -91,7 +92,9 @@ def plane_view(ins: Inspection) -> PlaneView | None:
     if path is None:
         return None
     pass_number = np.zeros(len(path.t_s), dtype=np.int64)
+    in_pass = np.zeros(len(path.t_s), dtype=bool)
     for p in ins.passes:
+        in_pass[path.window(p.stitches[0].command_on_s, _run_end_s(p.stitches[-1].runs[-1]))] = True
         for s in p.stitches:
             for run in s.runs:
                 pass_number[path.window(run.arc_established_s, _run_end_s(run))] = p.number
@@ -112,7 +115,7 @@ def plane_view(ins: Inspection) -> PlaneView | None:
         for k, run in enumerate(s.runs):
             i = min(int(np.searchsorted(path.t_s, run.arc_established_s)), len(u) - 1)
             labels.append(Label(float(u[i]), float(v[i]), f"S{s.number}" + (f" r{k}" if k else "")))
-    return PlaneView(u, v, rel @ np.cross(e1, e2), pass_number, tuple(labels))
+    return PlaneView(u, v, rel @ np.cross(e1, e2), in_pass, pass_number, tuple(labels))
 
 
 # ---- torch offsets and the folded weave ------------------------------------------------------
