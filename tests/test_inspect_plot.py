@@ -277,3 +277,16 @@ def test_timing_lockstep_with_a_gap_and_jitter_without(tmp_path):
     tj = series.timing(inspect_log(jittered, robot))
     assert not tj.lockstep
     assert series.without_gaps(tj).size == tj.sync_interval_s.size - 1
+
+
+def test_offsets_without_a_program_share_one_axis_per_pass(tmp_path):
+    """Synthetic log: pass 1 welds y0..y0+40 (woven) and y0+45..y0+55, pass 2 y0+55..y0+65 (the legs of
+    tests/inspect_synthetic.py); without --program each pass's axis starts at its first weld."""
+    log = tmp_path / "synthetic.log"
+    syn.write_log(log)
+    traces = series.offset_traces(inspect_log(log, builtin_robot("ninh2022")))
+    spans = [(t.pass_number, t.s_mm.min(), t.s_mm.max()) for t in traces]
+    expected = [(1, 0.0, syn.SPEED_MM_S * (syn.CRATER[0] - syn.ARC_EST[0])), (1, 45.0, 55.0), (2, 0.0, 10.0)]
+    assert [p for p, _, _ in spans] == [p for p, _, _ in expected]
+    assert [x for _, lo, hi in spans for x in (lo, hi)] == pytest.approx(
+        [x for _, lo, hi in expected for x in (lo, hi)], abs=0.05)

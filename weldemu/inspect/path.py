@@ -301,7 +301,6 @@ class StitchMeasurement:
     centre_y_mm: float | None      # groove frame offsets (seam reference only)
     centre_z_mm: float | None
     t_s: Array                     # the samples, for plots
-    s_mm: Array                    # carrier arc length (seam: from its start; line: from the fit's centroid)
     lateral_mm: Array
     normal_mm: Array
 
@@ -328,7 +327,7 @@ def measure_stitch(path: TcpPath, stitch: int, run: ArcRun, seam: Seam | None = 
         stitch, float(t[0]), float(t[-1] - t[0]), float(ref.s_mm[-1] - ref.s_mm[0]),
         float(ref.s_mm[0]) if on_seam else None, float(ref.s_mm[-1]) if on_seam else None, speed, cycles,
         _centre(t, ref.groove_y_mm, cycles) if on_seam else None,
-        _centre(t, ref.groove_z_mm, cycles) if on_seam else None, t, ref.s_mm, ref.lateral_mm, ref.normal_mm)
+        _centre(t, ref.groove_z_mm, cycles) if on_seam else None, t, ref.lateral_mm, ref.normal_mm)
 
 
 def _centre(t_s: Array, offset_mm: Array, cycles: WeaveCycles) -> float:

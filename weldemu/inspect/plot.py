@@ -155,7 +155,8 @@ def _offsets_figure(ins: Inspection) -> Figure:
     several = len(ins.passes) > 1
     if several:
         fig.legend(*ax_lat.get_legend_handles_labels(), loc="outside lower center", fontsize=8, ncol=6)
-    ax_nor.set_xlabel("seam distance (mm)" if ins.program is not None else "distance along the stitch line (mm)")
+    ax_nor.set_xlabel("seam distance (mm)" if ins.program is not None else
+                      "distance along the pass's fitted line (mm)")
 
     folds = series.folded_weave(ins)
     for ax, attr in ((ax_fl, "lateral_mm"), (ax_fn, "normal_mm")):
@@ -236,7 +237,7 @@ def _seam_position_figure(ins: Inspection) -> Figure:
     _label_welds(ax_s, ins)
     on_seam = any(sp.on_program_seam for sp in positions)
     ax_s.set(title="seam position of the TCP from each pass's first ARC_ON to its last arc out (grey: arc off)",
-             ylabel="seam distance (mm)" if on_seam else "distance along the stitch line (mm)")
+             ylabel="seam distance (mm)" if on_seam else "distance along the pass's fitted line (mm)")
     ax_v.set(title=f"travel speed along the seam ({SPEED_WINDOW_S * 1000:.0f} ms difference; faster air moves "
                    f"off scale)",
              ylabel="speed (mm/s)", xlabel="t (s)")

@@ -130,12 +130,16 @@ class OffsetTrace:
 
 
 def offset_traces(ins: Inspection) -> list[OffsetTrace]:
-    """One trace per measured arc run, from the plotted path."""
+    """One trace per measured arc run, from the plotted path, against its pass's seam position
+    (:func:`seam_positions`: one axis for all stitches of a pass, with or without the program's seam)."""
     path = plot_path(ins)
     if path is None:
         return []
-    return [OffsetTrace(pm.pass_number, m.stitch, m.s_mm, m.lateral_mm, m.normal_mm)
-            for pm in ins.measured[path.source] for m in pm.stitches]
+    positions = {sp.pass_number: sp for sp in seam_positions(ins)}
+    return [OffsetTrace(pm.pass_number, m.stitch, np.interp(m.t_s, positions[pm.pass_number].t_s,
+                                                            positions[pm.pass_number].s_mm),
+                        m.lateral_mm, m.normal_mm)
+            for pm in ins.measured[path.source] if pm.pass_number in positions for m in pm.stitches]
 
 
 def axis_limits(values: Array, min_span: float) -> tuple[float, float]:
