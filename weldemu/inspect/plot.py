@@ -216,18 +216,17 @@ def _process_figure(ins: Inspection) -> Figure:
 def _seam_position_figure(ins: Inspection) -> Figure:
     fig, (ax_s, ax_v) = plt.subplots(2, 1, figsize=(14, 7), layout="constrained", sharex=True)
     positions = series.seam_positions(ins)
-    for sp in positions:
+    speeds = [series.seam_speed_mm_s(sp.t_s, sp.s_mm, SPEED_WINDOW_S) for sp in positions]
+    for sp, speed in zip(positions, speeds):
         k = _step(len(sp.t_s))
-        t, s, on = sp.t_s[::k], sp.s_mm[::k], sp.welding[::k]
+        t, s, v, on = sp.t_s[::k], sp.s_mm[::k], speed[::k], sp.welding[::k]
         ax_s.plot(t, s, color=AIR_COLOUR, lw=0.8)
         ax_s.plot(t, np.where(on, s, np.nan), color=_colour(sp.pass_number), lw=1.4,
                   label=f"{_pass_label(ins, sp.pass_number)}, arc established")
-        speed = series.seam_speed_mm_s(sp.t_s, sp.s_mm, SPEED_WINDOW_S)[::k]
-        ax_v.plot(t, speed, color=AIR_COLOUR, lw=0.6)
-        ax_v.plot(t, np.where(on, speed, np.nan), color=_colour(sp.pass_number), lw=0.9)
+        ax_v.plot(t, v, color=AIR_COLOUR, lw=0.6)
+        ax_v.plot(t, np.where(on, v, np.nan), color=_colour(sp.pass_number), lw=0.9)
     if positions:
         # air moves (150 mm/s) would squash the weld speed and its ramps: scale to the welding samples
-        speeds = [series.seam_speed_mm_s(sp.t_s, sp.s_mm, SPEED_WINDOW_S) for sp in positions]
         top = 1.3 * max(max(float(np.abs(v[sp.welding]).max()) for v, sp in zip(speeds, positions)), 0.1)
         backwards = min(float(v.min()) for v in speeds) < -0.05 * top   # a back-step or restart back-up
         ax_v.set_ylim(-top if backwards else -0.1 * top, top)

@@ -11,7 +11,7 @@ the controller commanded) when the log has one, else the drive feedback.
   second principal direction (a curved seam's own plane).
 - Offsets: lateral (along W) and normal (along T × W, up away from the
   work) offsets of the weld samples from the carrier (docs/inspect.md,
-  "Path and weave") against the carrier arc length.
+  "Path and weave") against the pass's seam position (below).
 - Folded weave: every whole cycle's samples at their phase
   (t − cycle start)/period in [0, 1).
 - Process: commanded current, voltage and wire feed are the ArcCommand
@@ -19,7 +19,9 @@ the controller commanded) when the log has one, else the drive feedback.
   measured: WpsStatus. Each holds until the next frame.
 - Seam position: the carrier arc length of every sample from a pass's first
   ARC_ON to its last arc out (the program's seam with ``--program``, else
-  the line fitted to the pass's welded samples, 0 at the first of them).
+  the line fitted to the pass's welded samples, 0 at the first of them);
+  its speed by a centred difference over a window (FK noise of ~1 µm per
+  1 ms sample would be ~1 mm/s point to point).
 - Timing: lockstep when every SYNC interval is a whole number of periods
   (the median interval) within ``LOCKSTEP_SPREAD_S``: an emulated log stamps
   every tick on the grid; a missing SYNC is a gap of two periods, not jitter.
@@ -123,7 +125,6 @@ def plane_view(ins: Inspection) -> PlaneView | None:
 @dataclass(frozen=True)
 class OffsetTrace:
     pass_number: int
-    stitch: int
     s_mm: Array
     lateral_mm: Array
     normal_mm: Array
@@ -136,10 +137,13 @@ def offset_traces(ins: Inspection) -> list[OffsetTrace]:
     if path is None:
         return []
     positions = {sp.pass_number: sp for sp in seam_positions(ins)}
-    return [OffsetTrace(pm.pass_number, m.stitch, np.interp(m.t_s, positions[pm.pass_number].t_s,
-                                                            positions[pm.pass_number].s_mm),
-                        m.lateral_mm, m.normal_mm)
-            for pm in ins.measured[path.source] if pm.pass_number in positions for m in pm.stitches]
+    out = []
+    for pm in ins.measured[path.source]:
+        sp = positions.get(pm.pass_number)
+        if sp is not None:
+            out += [OffsetTrace(pm.pass_number, np.interp(m.t_s, sp.t_s, sp.s_mm), m.lateral_mm, m.normal_mm)
+                    for m in pm.stitches]
+    return out
 
 
 def axis_limits(values: Array, min_span: float) -> tuple[float, float]:
@@ -289,8 +293,7 @@ def seam_positions(ins: Inspection) -> list[SeamPosition]:
 
 
 def seam_speed_mm_s(t_s: Array, s_mm: Array, window_s: float) -> Array:
-    """ds/dt by the difference over ``window_s`` centred on each sample (FK noise of ~1 µm per sample would
-    be ~1 mm/s at 1 ms)."""
+    """ds/dt (mm/s) by the difference over ``window_s`` centred on each sample (shorter at the ends)."""
     lo = np.searchsorted(t_s, t_s - 0.5 * window_s)
     hi = np.minimum(np.searchsorted(t_s, t_s + 0.5 * window_s, "right") - 1, len(t_s) - 1)
     dt = t_s[hi] - t_s[lo]
