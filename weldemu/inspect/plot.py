@@ -119,8 +119,8 @@ def _path_figure(ins: Inspection) -> Figure:
                     textcoords="offset points", ha="center", fontsize=8,
                     arrowprops={"arrowstyle": "-", "color": "0.5", "lw": 0.5})
     source = "setpoints" if ins.setpoint_path is not None else "drive feedback"
-    title = (f"TCP path in the seam plane ({source}; arc off: only moves along the seam within a pass; "
-             f"S = arc start, r = arc-loss restart)" if welded.any() else
+    title = (f"TCP path in the seam plane ({source}; arc off: only moves along the seam within a pass"
+             + ("; S = arc start, r = arc-loss restart)" if labels else ")") if welded.any() else
              f"no weld in the log: the TCP path ({source}) in the plane of its principal directions")
     ax.set(title=title,
            xlabel="along the seam (mm)", ylabel="across, + = left of travel (mm)")
