@@ -230,6 +230,11 @@ def test_cross_section_of_the_multipass_plan(captures):
     assert [c for b in beads for c in (b.planned_y_mm, b.planned_z_mm)] == pytest.approx([0, 3, -2, 6, 2, 6])
     for b in beads:
         assert (b.measured_y_mm, b.measured_z_mm) == pytest.approx((b.planned_y_mm, b.planned_z_mm), abs=0.05)
+    # the walls: root gap 2 mm, 30 deg from the vertical each, up to 1.25 x the 2 layers of 3 mm
+    top_mm = 1.25 * 2 * 3.0
+    half_top_mm = 1.0 + top_mm * np.tan(np.radians(30.0))
+    assert [c for corner in series.groove_outline(ins) for c in corner] == pytest.approx(
+        [-half_top_mm, top_mm, -1.0, 0.0, 1.0, 0.0, half_top_mm, top_mm])
 
 
 def test_cli_writes_the_named_figures(captures, tmp_path, capsys):

@@ -306,8 +306,11 @@ def _cross_section_figure(ins: Inspection) -> Figure | None:
                         ms=8, capsize=3)
         ax.annotate(f"P{b.pass_number} {b.label}", (b.planned_y_mm, b.planned_z_mm), xytext=(8, 8),
                     textcoords="offset points", fontsize=8, color=colour)
-    ax.axhline(0.0, color="0.6", lw=0.6)
-    ax.axvline(0.0, color="0.6", lw=0.6)
+    outline = series.groove_outline(ins)
+    if outline:
+        ax.plot(*zip(*outline), color="0.3", lw=1.2, label="groove (planned geometry)")
+    else:
+        ax.axhline(0.0, color="0.6", lw=0.6)
     ax.plot([], [], "o", mfc="none", mec="0.3", label="planned bead offset")
     ax.plot([], [], "x", color="0.3", label="measured centre (bar: weave amplitude)")
     ax.margins(0.15)

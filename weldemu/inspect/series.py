@@ -35,6 +35,7 @@ from numpy.typing import NDArray
 
 from canbus import ids
 from canbus.ids import ArcMode
+from firmware_py.pattern.multipass import Fillet, VGroove, fillet_face_angle_deg, fillet_to_groove_yz, v_groove_width_mm
 from weldemu.inspect.analysis import Inspection
 from weldemu.inspect.frames import LogData
 from weldemu.inspect.path import StitchMeasurement, TcpPath, line_reference, project_on_seam
@@ -44,6 +45,7 @@ from weldemu.inspect.timeline import ArcRun, StitchEnd
 Array = NDArray[np.float64]
 
 CURVED_SEAM_RATIO = 0.05
+OUTLINE_HEIGHT = 1.25         # the groove outline reaches a quarter beyond the planned layers or legs
 LOCKSTEP_SPREAD_S = 1e-6      # real captures jitter by µs and more; float noise of tick stamps is ~1e-12 s
 
 
@@ -366,3 +368,22 @@ def cross_section(ins: Inspection) -> list[BeadPoint]:
                              fig.centre_y_mm if fig else None, fig.centre_z_mm if fig else None,
                              fig.amplitude_mm if fig else None))
     return out
+
+
+def groove_outline(ins: Inspection) -> tuple[tuple[float, float], ...]:
+    """(y, z) mm corners of the first multipass seam's groove (empty without one): a V-groove's walls from
+    the root gap to ``OUTLINE_HEIGHT`` × its planned layers; a fillet's floor and wall from the root to
+    ``OUTLINE_HEIGHT`` × their legs (docs/multipass.md: the groove frame, z up from the root)."""
+    specs = [seam.multipass.groove for seam in ins.program.seams if seam.multipass] if ins.program else []
+    if not specs:
+        return ()
+    groove = specs[0]
+    if isinstance(groove, VGroove):
+        top_mm = OUTLINE_HEIGHT * groove.layers * groove.layer_height_mm
+        half_top_mm = 0.5 * v_groove_width_mm(top_mm, groove.angle_deg, groove.root_gap_mm)
+        half_gap_mm = 0.5 * groove.root_gap_mm
+        return ((-half_top_mm, top_mm), (-half_gap_mm, 0.0), (half_gap_mm, 0.0), (half_top_mm, top_mm))
+    assert isinstance(groove, Fillet)
+    face = fillet_face_angle_deg(groove.floor_leg_mm, groove.wall_leg_mm)
+    return (fillet_to_groove_yz(OUTLINE_HEIGHT * groove.floor_leg_mm, 0.0, face, groove.wall_side),
+            (0.0, 0.0), fillet_to_groove_yz(0.0, OUTLINE_HEIGHT * groove.wall_leg_mm, face, groove.wall_side))
