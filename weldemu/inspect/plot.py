@@ -317,7 +317,7 @@ def _cross_section_figure(ins: Inspection) -> Figure | None:
     ax.set_aspect("equal", adjustable="datalim")
     ax.set(title="multipass cross-section (groove frame, seen along travel)",
            xlabel="y, + = left of travel (mm)", ylabel="z, up from the root (mm)")
-    ax.legend(loc="upper left", fontsize=8)
+    fig.legend(loc="outside lower center", fontsize=8, ncol=3)
     return fig
 
 
