@@ -23,11 +23,12 @@ import can
 from canbus.errors import UserError
 
 
-#: The log timestamp of emulated time 0: 1 000 000 000 s of Unix time (2001-09-09 01:46:40 UTC). A log
-#: from 0 trips can-utils' log2asc (a timestamp with zero seconds reads as "no start yet": the ASC header
-#: is written again before every frame of the first second); a round number reads back by eye
-#: (1000000012.345678 is 12.345678 s emulated) and keeps the microseconds exact in a double.
-LOG_EPOCH_S = 1_000_000_000.0
+#: The log timestamp of emulated time 0: 1 000 000 s of Unix time (1970-01-12 13:46:40 UTC). A log from 0
+#: trips can-utils' log2asc (a timestamp with zero seconds reads as "no start yet": the ASC header is
+#: written again before every frame of the first second); a round number reads back by eye
+#: (1000012.345678 is 12.345678 s emulated), and one this small keeps a tick's 1 ms exact to 1e-10 s in a
+#: double (at today's Unix time the quantum is 0.24 us: ticks would read back 1 ms +- 0.1 us).
+LOG_EPOCH_S = 1_000_000.0
 
 
 class FrameRecorder(can.Listener):

@@ -147,8 +147,8 @@ def test_two_lockstep_runs_of_one_program_log_the_same_bytes(tmp_path):
     lines = logs[0].decode().splitlines()
     assert {line.split()[1] for line in lines} == {"weldcell"}
     # Emulated time 0 is logged at the documented epoch (log2asc needs a non-zero start), 1 ms a tick.
-    assert lines[0].startswith(f"({LOG_EPOCH_S:.6f}) ") and LOG_EPOCH_S == 1_000_000_000
-    assert any(line.startswith("(1000000000.001000) weldcell 080#") for line in lines)
+    assert lines[0].startswith(f"({LOG_EPOCH_S:.6f}) ") and LOG_EPOCH_S == 1_000_000
+    assert any(line.startswith("(1000000.001000) weldcell 080#") for line in lines)
 
 
 def test_can_utils_log2asc_reads_a_run_log_with_one_header(tmp_path):
