@@ -54,6 +54,9 @@ def test_a_flag_error_names_its_subcommand(capsys):
         main(["fk"])
     assert exit_.value.code == 2
     assert capsys.readouterr().err.strip() == "weldemu fk: error: the following arguments are required: --q-deg"
+    with pytest.raises(SystemExit):
+        main(["fk", "--q-deg", "0", "0", "0", "0", "0", "0", "--bogus"])
+    assert capsys.readouterr().err.strip() == "weldemu fk: error: unrecognized arguments: --bogus"
 
 
 def test_version_is_the_installed_package_version(capsys):

@@ -52,6 +52,7 @@ def command_names() -> list[str]:
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     """The parser of every subcommand, or of subcommand ``only`` alone (imports just that module)."""
     parser = _Parser(prog="weldemu", description=DESCRIPTION)
+    parser.commands = {}        # name -> its parser, for errors found after parsing
     parser.add_argument("--version", action="version", version=f"weldemu {package_version('weldemu')}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for name in command_names() if only is None else [only]:
@@ -59,6 +60,7 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
         cmd = sub.add_parser(name, help=module.HELP, description=module.HELP, formatter_class=_HelpFormatter)
         module.configure(cmd)
         cmd.set_defaults(_main=module.main)
+        parser.commands[name] = cmd
     return parser
 
 
@@ -73,7 +75,10 @@ def main(argv: list[str] | None = None) -> int:
     command = _command_in(argv) or "weldemu"
     with stop_signals:      # a stop signal in start-up: Interrupted; commands with a loop take them over
         try:
-            args = build_parser(_command_in(argv)).parse_args(argv)
+            parser = build_parser(_command_in(argv))
+            args, unknown = parser.parse_known_args(argv)
+            if unknown:     # argparse would name the top-level parser: name the subcommand they came with
+                parser.commands[args.command].error(f"unrecognized arguments: {' '.join(unknown)}")
             command = args.command
             return int(args._main(args))
         except UserError as exc:
