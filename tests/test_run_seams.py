@@ -2,6 +2,7 @@
 independent forward kinematics of ``dh_fk``, judged against the program's own numbers."""
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -9,6 +10,7 @@ import pytest
 
 import dh_fk
 from run_log import Run, run_program
+from weldemu.cli import main
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 
@@ -47,7 +49,7 @@ def test_skipped_remainder_is_not_welded_and_is_reported(tmp_path):
     assert [x for span in spans for x in span] == pytest.approx([0.0, 30.0], abs=0.5)
 
 
-def test_pipe_circumference_follows_the_arcs_with_a_radial_weave(tmp_path):
+def test_pipe_circumference_follows_the_arcs_with_a_radial_weave(tmp_path, capsys):
     # examples/pipe_circumference.toml: circle of radius 40 mm about [430, 0, 100], two 180 deg arcs,
     # 7 mm/s, sine weave 1.5 mm at 1 Hz across the seam (radial: the torch is down, the circle horizontal).
     centre, radius_mm, speed_mm_s, amplitude_mm = np.array([430.0, 0.0, 100.0]), 40.0, 7.0, 1.5
@@ -73,3 +75,10 @@ def test_pipe_circumference_follows_the_arcs_with_a_radial_weave(tmp_path):
     weld = (t >= established) & (t <= crater)
     swept = np.unwrap(np.arctan2(tcp[weld, 1] - centre[1], tcp[weld, 0] - centre[0]))
     assert swept[-1] - swept[0] == pytest.approx(2 * np.pi, abs=0.5 / radius_mm)   # the whole circumference
+    # weldemu inspect measures in the seam's own frame along the arcs: every --check verdict holds
+    # (weave amplitude and frequency, travel speed, centre) within docs/inspect.md's tolerances.
+    assert main(["inspect", str(tmp_path / "run.log"), "--program", str(EXAMPLES / "pipe_circumference.toml"),
+                 "--check", "--json"]) == 0
+    verdicts = {check["name"]: check for check in json.loads(capsys.readouterr().out)["checks"]}
+    assert verdicts["pass 1 weave amplitude"]["measured"] == pytest.approx(amplitude_mm, rel=0.05)
+    assert verdicts["pass 1 travel speed"]["measured"] == pytest.approx(speed_mm_s, rel=0.03)

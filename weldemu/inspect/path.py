@@ -45,10 +45,12 @@ Weave, per cycle (``measure_cycles``)
 from __future__ import annotations
 
 import itertools
+import math
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.spatial import cKDTree
 
 from canbus import ids
 from firmware_py.kinematics import DHRobot
@@ -166,18 +168,21 @@ def cycle_centroids(t_s: Array, pos_mm: Array, cycles: WeaveCycles) -> Array:
                      for t0, period in zip(cycles.start_s, cycles.period_s)])
 
 
+#: Spacing of the seam samples the projection starts from: on a 40 mm radius arc their chords leave the
+#: arc by < 1 um, and the step along the tangent that follows is exact on lines and second-order on arcs.
+PROJECTION_SPACING_MM = 0.5
+
+
 def project_on_seam(seam: Seam, pos_mm: Array) -> Array:
-    """Arc length (mm) of the nearest seam point of each position, vectorised over segments."""
-    vertices = seam.positions_mm(seam.vertex_s_mm)
-    a, b = vertices[:-1], vertices[1:]
-    d = b - a
-    length = np.linalg.norm(d, axis=1)
-    u = np.einsum("nkj,kj->nk", pos_mm[:, None, :] - a[None], d) / length**2
-    u = np.clip(u, 0.0, 1.0)
-    nearest = a[None] + u[..., None] * d[None]
-    k = np.argmin(np.linalg.norm(pos_mm[:, None, :] - nearest, axis=2), axis=1)
-    rows = np.arange(len(pos_mm))
-    return seam.vertex_s_mm[k] + u[rows, k] * length[k]
+    """Arc length (mm) of the nearest seam point of each position, on lines and circular segments alike:
+    the nearest of seam samples every ``PROJECTION_SPACING_MM`` (a KD-tree), refined by one step along
+    the seam's tangent there (at most one spacing: near a corner it stays on the sample's side)."""
+    length_mm = seam.length_mm
+    s_grid = np.linspace(0.0, length_mm, max(2, math.ceil(length_mm / PROJECTION_SPACING_MM) + 1))
+    _, k = cKDTree(seam.positions_mm(s_grid)).query(pos_mm)
+    s0 = s_grid[k]
+    step = np.einsum("ij,ij->i", pos_mm - seam.positions_mm(s0), seam.tangents(s0))
+    return np.clip(s0 + np.clip(step, -PROJECTION_SPACING_MM, PROJECTION_SPACING_MM), 0.0, length_mm)
 
 
 def seam_extent_mm(path: TcpPath, seam: Seam, t0_s: float, t1_s: float) -> tuple[float, float] | None:
