@@ -39,7 +39,7 @@ from firmware_py.pattern.params import WeaveParams
 from firmware_py.pattern.sinlut import MathTrig
 from firmware_py.pattern.waveforms import build_shape
 from firmware_py.pattern.seam import Seam, TeachPoint, TrapezoidMove
-from firmware_py.pattern.stitch import (REMAINDER_MODES, ArcLossPolicy, ArcSettings, CraterSettings,
+from firmware_py.pattern.stitch import (CORNER_ZONE_MAX_MM, REMAINDER_MODES, ArcLossPolicy, ArcSettings, CraterSettings,
                                         MotionSettings, StitchLayout, StitchSection, StitchSequencer, StitchSpan,
                                         continuous, layout_stitches, validate_sections, validate_travel_speed)
 
@@ -364,9 +364,10 @@ class SeamSpec:
     multipass: MultipassSpec | None
     speed_key: str = "motion.travel_speed_mm_s"     # where travel_speed_mm_s comes from, for messages
     stitch_key: str = "stitch"                      # and the stitch table
+    corner_zone_mm: float = MotionSettings.corner_zone_mm     # the [motion] zone, for points without zone_mm
 
     def geometry(self) -> Seam:
-        return Seam(self.points)
+        return Seam(self.points, corner_zone_mm=self.corner_zone_mm)
 
 
 @dataclass(frozen=True)
@@ -794,7 +795,7 @@ def _read_seam(i: int, value: Any, weave_table: Mapping[str, Any], motion: Motio
     points = []
     for k, row in enumerate(rows):
         q = f"{p}.points[{k}]"
-        pt = _table(q, row, ("pos_mm", "rpy_deg", "via_mm"))
+        pt = _table(q, row, ("pos_mm", "rpy_deg", "via_mm", "zone_mm"))
         for key in ("pos_mm", "rpy_deg"):
             if key not in pt:
                 raise UserError(f"{q}.{key}: required (3 numbers)")
@@ -805,8 +806,11 @@ def _read_seam(i: int, value: Any, weave_table: Mapping[str, Any], motion: Motio
                 in_range(f"{q}", f"{key}[{axis}]", v, -5000.0, 5000.0)
         for axis, v in enumerate(rpy):
             in_range(f"{q}", f"rpy_deg[{axis}]", v, -360.0, 360.0)
-        points.append(TeachPoint(pos, rpy, via))
-    Seam(points, p)
+        zone = as_float(f"{q}.zone_mm", pt["zone_mm"]) if "zone_mm" in pt else None
+        if zone is not None:
+            in_range(q, "zone_mm", zone, 0.0, CORNER_ZONE_MAX_MM)
+        points.append(TeachPoint(pos, rpy, via, zone))
+    Seam(points, p, motion.corner_zone_mm)
     merged = dict(weave_table)
     if "weave" in t:
         merged.update(_table(f"{p}.weave", t["weave"], tuple(f.name for f in fields(WeaveParams))))
@@ -817,4 +821,4 @@ def _read_seam(i: int, value: Any, weave_table: Mapping[str, Any], motion: Motio
     seam_stitch = _read_stitch(f"{p}.stitch", t["stitch"]) if "stitch" in t else stitch
     seam_mp = _read_multipass(f"{p}.multipass", t["multipass"]) if "multipass" in t else multipass
     return SeamSpec(name, tuple(points), merged, weave, speed, seam_stitch, seam_mp, speed_key,
-                    f"{p}.stitch" if "stitch" in t else "stitch")
+                    f"{p}.stitch" if "stitch" in t else "stitch", motion.corner_zone_mm)

@@ -1,16 +1,33 @@
-"""Carrier geometry of a seam: a polyline of teach points, and the speed profile.
+"""Carrier geometry of a seam: teach points, segments, blended corners, and the speed profile.
 
 Conventions
 - Positions in mm, base frame; orientations as rotation matrices built from
   the program's RPY in degrees with :func:`firmware_py.transforms.rpy_to_matrix`
-  (R = Rz·Ry·Rx). ``s_mm`` is the arc length along the polyline from the
-  first teach point, 0 <= s <= ``length_mm``.
+  (R = Rz·Ry·Rx). ``s_mm`` is the arc length along the carrier path (the
+  blended one) from the first teach point, 0 <= s <= ``length_mm``.
 - Between two teach points the position is linear in s, or, when the second
   point carries ``via_mm``, on the circular arc from the first point through
   ``via_mm`` to the second (at constant speed in s); the orientation is the
   geodesic (slerp) between the two teach orientations, in proportion to s.
-- Tangent T at s is the direction of the segment (the arc's tangent) at s; at
-  an inner teach point (a corner) it is the outgoing segment's direction.
+- Corners (an inner teach point where the direction turns): with a zone z
+  (the point's ``zone_mm``, else the seam's ``corner_zone_mm``) the path
+  leaves the incoming segment z before the vertex and joins the outgoing one
+  z after it along the circular fillet tangent to both (radius
+  z / tan(turn / 2); every point within z of the vertex). A circle, not a
+  clothoid or quintic: tangent-continuous, its curvature steps from 0 to
+  1/r, so the carrier's acceleration is bounded (v²/r) and steps; it is
+  exact in closed form (no arc-length table in the tick) and reuses
+  :class:`Arc`. z is clipped to ``ZONE_CLIP_FRACTION`` (half) of each
+  neighbouring segment, so two zones never overlap. Over the fillet the
+  orientation is the slerp from the incoming segment's orientation at the
+  fillet start to the outgoing one's at its end. Zone 0, a corner next to
+  a circular arc, or a turn above ``TURN_MAX_RAD`` (a reversal) is not
+  blended: it is a stop (``stops_mm``), where the sequencer brings the
+  carrier to rest.
+- The path is stored as pieces (straight pieces, arcs, fillets) joined end
+  to end; ``vertex_s_mm`` gives their boundaries.
+- Tangent T at s is the direction of the piece (the arc's tangent) at s; at
+  a stop it is the outgoing segment's direction.
 - Groove frame at s (columns x, y, z): x = T; z = "up out of the groove" =
   minus the tool z axis (the torch approach direction A points into the
   work), made orthogonal to T; y = z × x. With the torch pointing down and
@@ -43,6 +60,10 @@ SEGMENT_MIN_MM = 1e-3       # shorter segments are a teaching mistake, not geome
 ARC_ANGLE_MAX_DEG = 359.0   # nearer a full turn the end almost meets the start: the circle is ill-defined
 COLLINEAR_SIN_MIN = 1e-6    # sine of the angle at the via point below this: no circle through the three
 PARALLEL_TOL = 1e-6         # |T x A| below this: torch along the travel direction
+TANGENT_TOL_RAD = 1e-6      # a junction turning less is no corner (collinear points, an arc continued tangentially)
+TURN_MAX_RAD = math.radians(175.0)   # a sharper turn is a reversal: the fillet radius z/tan(turn/2) tends to 0
+ZONE_CLIP_FRACTION = 0.5    # a zone takes at most this share of each neighbouring segment: zones never overlap
+PIECE_MIN_MM = 1e-9         # a straight piece left shorter than this by two zones is dropped
 
 
 @dataclass(frozen=True)
@@ -51,11 +72,13 @@ class TeachPoint:
 
     ``via_mm``: a point on the circular arc from the previous teach point to
     this one (no orientation of its own); None for a straight segment.
+    ``zone_mm``: the corner zone at this point (0: stop here); None: the seam's.
     """
 
     pos_mm: tuple[float, float, float]
     rpy_deg: tuple[float, float, float]
     via_mm: tuple[float, float, float] | None = None
+    zone_mm: float | None = None
 
 
 @dataclass(frozen=True)
@@ -97,6 +120,24 @@ class Arc:
                             f"{ARC_ANGLE_MAX_DEG:g} deg an arc may turn; split the circle into two arcs")
         return Arc(tuple(centre.tolist()), radius, tuple(e1.tolist()), tuple(e2.tolist()), angle)
 
+    @staticmethod
+    def fillet(vertex_mm: Array, d_in: Array, d_out: Array, zone_mm: float) -> "Arc":
+        """The circle's arc tangent to the incoming direction ``d_in`` at ``zone_mm`` before ``vertex_mm``
+        and to ``d_out`` at ``zone_mm`` after it (unit directions, 0 < turn < 180 deg).
+
+        Its radius is zone / tan(turn / 2), it turns by the angle between the two directions, and every
+        point of it lies within ``zone_mm`` of the vertex (its midpoint at zone · tan(turn / 4)).
+        """
+        cos_turn = float(d_in @ d_out)
+        across = d_out - cos_turn * d_in               # towards the inside of the turn
+        sin_turn = float(np.linalg.norm(across))
+        turn = math.atan2(sin_turn, cos_turn)
+        radius = zone_mm / math.tan(0.5 * turn)
+        start = vertex_mm - zone_mm * d_in
+        e1 = -across / sin_turn                         # centre -> start
+        centre = start - radius * e1
+        return Arc(tuple(centre.tolist()), radius, tuple(e1.tolist()), tuple(d_in.tolist()), turn)
+
     @property
     def length_mm(self) -> float:
         return self.radius_mm * self.angle_rad
@@ -127,45 +168,110 @@ def _shown(v_mm: Array) -> str:
     return "[" + ", ".join(f"{x:g}" for x in v_mm) + "]"
 
 
-class Seam:
-    """Polyline carrier path through two or more teach points."""
+@dataclass(frozen=True)
+class Corner:
+    """A blended corner: teach point ``point``, the zone used, and where its fillet lies on the seam."""
 
-    def __init__(self, points: Sequence[TeachPoint], prefix: str = "seam") -> None:
+    point: int                  # index of the teach point (the vertex)
+    zone_mm: float              # after clipping; the fillet leaves the segments zone_mm from the vertex
+    turn_deg: float             # angle between the incoming and the outgoing direction
+    radius_mm: float            # zone_mm / tan(turn / 2)
+    start_s_mm: float           # fillet from here ...
+    end_s_mm: float             # ... to here (arc length of the blended path)
+
+
+class Seam:
+    """Carrier path through two or more teach points: segments, arcs and corner fillets.
+
+    ``corner_zone_mm`` is the zone of every inner teach point whose
+    ``zone_mm`` is None; see the module docstring for the blend.
+    """
+
+    def __init__(self, points: Sequence[TeachPoint], prefix: str = "seam", corner_zone_mm: float = 0.0) -> None:
         if len(points) < 2:
             raise UserError(f"{prefix}.points: a seam needs at least 2 teach points, got {len(points)}")
         self.points = tuple(points)
-        self._pos = np.array([p.pos_mm for p in points], dtype=float)
-        self._rot = rpy_to_matrix(np.radians(np.array([p.rpy_deg for p in points], dtype=float)))
-        seg = np.diff(self._pos, axis=0)
-        seg_len = np.linalg.norm(seg, axis=1)
-        for i, length in enumerate(seg_len):
+        teach_pos = np.array([p.pos_mm for p in points], dtype=float)
+        teach_rot = rpy_to_matrix(np.radians(np.array([p.rpy_deg for p in points], dtype=float)))
+        chord = np.diff(teach_pos, axis=0)
+        chord_len = np.linalg.norm(chord, axis=1)
+        for i, length in enumerate(chord_len):
             if length < SEGMENT_MIN_MM:
                 raise UserError(f"{prefix}.points[{i + 1}]: coincides with the previous point "
                                 f"(segment {length:g} mm, minimum {SEGMENT_MIN_MM:g} mm)")
         if points[0].via_mm is not None:
             raise UserError(f"{prefix}.points[0].via_mm: the first point starts the seam; via_mm belongs to "
                             f"the point that ends an arc")
-        # None for a straight segment.
-        self._arcs = [None if p.via_mm is None else
-                      Arc.through(self._pos[i], np.array(p.via_mm, dtype=float), self._pos[i + 1],
+        teach_arcs = [None if p.via_mm is None else
+                      Arc.through(teach_pos[i], np.array(p.via_mm, dtype=float), teach_pos[i + 1],
                                   f"{prefix}.points[{i + 1}].via_mm")
                       for i, p in enumerate(points[1:])]
-        seg_len = np.array([length if arc is None else arc.length_mm for length, arc in zip(seg_len, self._arcs)])
+        teach_len = [length if arc is None else arc.length_mm for length, arc in zip(chord_len.tolist(), teach_arcs)]
+        chord_dir = chord / chord_len[:, None]
+        dir_in = [d if arc is None else np.array(arc.tangent_floats(1.0)) for d, arc in zip(chord_dir, teach_arcs)]
+        dir_out = [d if arc is None else np.array(arc.tangent_floats(0.0)) for d, arc in zip(chord_dir, teach_arcs)]
+        teach_rotvec = Rotation.from_matrix(np.einsum("nji,njk->nik", teach_rot[:-1], teach_rot[1:])).as_rotvec()
+
+        def taught_rotation(i: int, u: float) -> Array:      # the slerp of teach segment i at fraction u
+            return teach_rot[i] @ Rotation.from_rotvec(u * teach_rotvec[i]).as_matrix()
+
+        # Zone of each teach point after clipping (0: none); points where the carrier must stop.
+        zones = [0.0] * len(points)
+        turns = [0.0] * len(points)
+        stops = []
+        for k in range(1, len(points) - 1):
+            turn = math.atan2(float(np.linalg.norm(np.cross(dir_in[k - 1], dir_out[k]))),
+                              float(dir_in[k - 1] @ dir_out[k]))
+            if turn < TANGENT_TOL_RAD:
+                continue                # collinear, or an arc continuing tangentially: no corner
+            zone = corner_zone_mm if points[k].zone_mm is None else points[k].zone_mm
+            if zone <= 0.0 or teach_arcs[k - 1] is not None or teach_arcs[k] is not None or turn > TURN_MAX_RAD:
+                stops.append(k)
+                continue
+            zones[k] = min(zone, ZONE_CLIP_FRACTION * teach_len[k - 1], ZONE_CLIP_FRACTION * teach_len[k])
+            turns[k] = turn
+        # The blended path as pieces: each teach segment keeps what its zones leave, a fillet replaces
+        # the 2 zones around each blended vertex. Piece j runs from pos[j] to pos[j + 1].
+        pos, rot, arcs, lengths = [teach_pos[0]], [teach_rot[0]], [], []
+        corner_rows, stop_s = [], []
+        for i, length in enumerate(teach_len):
+            a, b = zones[i], zones[i + 1]
+            if a > 0.0:
+                fillet = Arc.fillet(teach_pos[i], dir_in[i - 1], dir_out[i], a)
+                start_s = sum(lengths)
+                pos.append(teach_pos[i] + a * dir_out[i])
+                rot.append(taught_rotation(i, a / length))
+                arcs.append(fillet)
+                lengths.append(fillet.length_mm)
+                corner_rows.append((i, a, math.degrees(turns[i]), fillet.radius_mm, start_s, sum(lengths)))
+            if i in stops:
+                stop_s.append(sum(lengths))
+            if length - a - b > PIECE_MIN_MM:
+                pos.append(teach_pos[i + 1] - b * dir_in[i])
+                rot.append(taught_rotation(i, 1.0 - b / length))
+                arcs.append(teach_arcs[i])
+                lengths.append(length - a - b)
+        self.corners = tuple(Corner(*row) for row in corner_rows)
+        self.stops_mm = tuple(stop_s)
+        self._pos = np.array(pos)
+        self._rot = np.array(rot)
+        self._arcs = arcs           # per piece: None for a straight piece
+        seg = np.diff(self._pos, axis=0)
         self._seg_dir = seg / np.linalg.norm(seg, axis=1)[:, None]       # chords; an arc's tangent varies
-        self._cum_mm = np.concatenate([[0.0], np.cumsum(seg_len)])
+        self._cum_mm = np.concatenate([[0.0], np.cumsum(lengths)])
         self._cum_list = self._cum_mm.tolist()
         # The same numbers as plain floats for the per-tick path, which calls no numpy: on a handful of
         # numbers a numpy call costs more than the arithmetic (docs/run_speed.md).
         self._pos_rows = [tuple(p) for p in self._pos.tolist()]
         self._dir_rows = [tuple(d) for d in self._seg_dir.tolist()]
         self._rot_rows = [tuple(map(tuple, r)) for r in self._rot.tolist()]
-        # Relative rotation of each segment as a rotation vector (axis*angle,
-        # in the frame of the segment's first point) for the slerp.
+        # Relative rotation of each piece as a rotation vector (axis*angle,
+        # in the frame of the piece's first point) for the slerp.
         rel = np.einsum("nji,njk->nik", self._rot[:-1], self._rot[1:])
         self._seg_rotvec = Rotation.from_matrix(rel).as_rotvec()
-        # Segments whose two teach orientations are equal: rotation() is the constant matrix.
+        # Pieces whose two end orientations are equal: rotation() is the constant matrix.
         self._seg_turns = [bool(np.any(w)) for w in self._seg_rotvec]
-        # (rotation, groove frame) rows of each segment that does not turn: constant along it.
+        # (rotation, groove frame) rows of each straight piece that does not turn: constant along it.
         self._straight_rows = [None if turns or arc is not None else (rot, self._groove_rows(self._dir_rows[i], rot))
                                for i, (rot, turns, arc) in enumerate(zip(self._rot_rows, self._seg_turns,
                                                                          self._arcs))]
@@ -180,7 +286,7 @@ class Seam:
 
     @property
     def vertex_s_mm(self) -> Array:
-        """Arc length of every teach point."""
+        """Arc length of every piece boundary: the teach points, or the ends of the fillet that replaces one."""
         return self._cum_mm.copy()
 
     def _locate(self, s_mm: float) -> tuple[int, float]:

@@ -168,12 +168,17 @@ class ArcLossPolicy:
         in_range(prefix, "max_restarts", self.max_restarts, 0, 9)
 
 
+CORNER_ZONE_MAX_MM = 200.0      # ABB's largest zone (z200); clipped to half a segment anyway
+
+
 @dataclass(frozen=True)
 class MotionSettings:
     """Carrier motion: tick, weld (travel) and air speeds, the acceleration of every move.
 
     ``approach_lift_mm``: the sequence starts that far above the first
     stitch start along groove z and ends there (0: start on the seam).
+    ``corner_zone_mm``: the corner zone of every teach point without its own
+    ``zone_mm`` (0: stop at the vertex; :class:`firmware_py.pattern.seam.Seam`).
     """
 
     tick_hz: int = 1000
@@ -181,6 +186,7 @@ class MotionSettings:
     air_speed_mm_s: float = 150.0
     accel_mm_s2: float = 1000.0
     approach_lift_mm: float = 0.0
+    corner_zone_mm: float = 2.0
     # The controller's own following-error monitor (DriveFeedback position vs. the setpoint it answers).
     following_error_limit_deg: float = 1.0
 
@@ -196,6 +202,7 @@ class MotionSettings:
         in_range(prefix, "accel_mm_s2", self.accel_mm_s2, 0.0, 20000.0, lo_open=True)
         at_least(f"{prefix}.accel_mm_s2", self.accel_mm_s2, ACCEL_MIN_MM_S2, "mm/s^2", "0.01 g")
         in_range(prefix, "approach_lift_mm", self.approach_lift_mm, 0.0, 200.0)
+        in_range(prefix, "corner_zone_mm", self.corner_zone_mm, 0.0, CORNER_ZONE_MAX_MM)
         in_range(prefix, "following_error_limit_deg", self.following_error_limit_deg, 0.01, 45.0)
 
 
