@@ -12,19 +12,21 @@ Conventions
 - Corners (an inner teach point where the direction turns): with a zone z
   (the point's ``zone_mm``, else the seam's ``corner_zone_mm``) the path
   leaves the incoming segment z before the vertex and joins the outgoing one
-  z after it along the circular fillet tangent to both (radius
-  z / tan(turn / 2); every point within z of the vertex). A circle, not a
-  clothoid or quintic: tangent-continuous, its curvature steps from 0 to
-  1/r, so the carrier's acceleration is bounded (v²/r) and steps; it is
-  exact in closed form (no arc-length table in the tick) and reuses
-  :class:`Arc`. z is clipped to ``ZONE_CLIP_FRACTION`` (half) of each
-  neighbouring segment, so two zones never overlap. Over the fillet the
-  orientation is the slerp from the incoming segment's orientation at the
-  fillet start to the outgoing one's at its end. Zone 0, a corner next to
-  a circular arc, or a turn above ``TURN_MAX_RAD`` (a reversal) is not
-  blended: it is a stop (``stops_mm``), where the sequencer brings the
-  carrier to rest.
-- The path is stored as pieces (straight pieces, arcs, fillets) joined end
+  z after it along a :class:`Blend` tangent to both, in their plane, whose
+  tangent angle turns as a cubic smoothstep of its arc length: curvature is
+  continuous (0 where it meets the lines, at most 1.5·turn/length in the
+  middle), so the weave frame W = T × A starts and stops turning smoothly.
+  A circular fillet would be simpler but its curvature steps from 0 to 1/r:
+  the weave offset, rotating with T, would step in velocity by A·v/r at both
+  ends (1.5 mm · 7 mm/s / 2 mm = 5 mm/s in one tick), beyond the joints'
+  acceleration limits. Every point of the blend lies within z of the vertex.
+  z is clipped to ``ZONE_CLIP_FRACTION`` (half) of each neighbouring
+  segment, so two zones never overlap. Over the blend the orientation is the
+  slerp from the incoming segment's orientation at the blend start to the
+  outgoing one's at its end. Zone 0, a corner next to a circular arc, or a
+  turn above ``TURN_MAX_RAD`` (a reversal) is not blended: it is a stop
+  (``stops_mm``), where the sequencer brings the carrier to rest.
+- The path is stored as pieces (straight pieces, arcs, blends) joined end
   to end; ``vertex_s_mm`` gives their boundaries.
 - Tangent T at s is the direction of the piece (the arc's tangent) at s; at
   a stop it is the outgoing segment's direction.
@@ -61,9 +63,11 @@ ARC_ANGLE_MAX_DEG = 359.0   # nearer a full turn the end almost meets the start:
 COLLINEAR_SIN_MIN = 1e-6    # sine of the angle at the via point below this: no circle through the three
 PARALLEL_TOL = 1e-6         # |T x A| below this: torch along the travel direction
 TANGENT_TOL_RAD = 1e-6      # a junction turning less is no corner (collinear points, an arc continued tangentially)
-TURN_MAX_RAD = math.radians(175.0)   # a sharper turn is a reversal: the fillet radius z/tan(turn/2) tends to 0
+TURN_MAX_RAD = math.radians(175.0)   # a sharper turn is a reversal: the blend shrinks to a point (length ~ z·cos(turn/2))
 ZONE_CLIP_FRACTION = 0.5    # a zone takes at most this share of each neighbouring segment: zones never overlap
 PIECE_MIN_MM = 1e-9         # a straight piece left shorter than this by two zones is dropped
+BLEND_SAMPLES = 64          # steps of a corner blend's table: Hermite error ~ (length/64)^4 |p''''| / 384, nm
+BLEND_SUBSTEPS = 16         # Simpson pairs per table step when integrating the blend's tangent
 
 
 @dataclass(frozen=True)
@@ -120,24 +124,6 @@ class Arc:
                             f"{ARC_ANGLE_MAX_DEG:g} deg an arc may turn; split the circle into two arcs")
         return Arc(tuple(centre.tolist()), radius, tuple(e1.tolist()), tuple(e2.tolist()), angle)
 
-    @staticmethod
-    def fillet(vertex_mm: Array, d_in: Array, d_out: Array, zone_mm: float) -> "Arc":
-        """The circle's arc tangent to the incoming direction ``d_in`` at ``zone_mm`` before ``vertex_mm``
-        and to ``d_out`` at ``zone_mm`` after it (unit directions, 0 < turn < 180 deg).
-
-        Its radius is zone / tan(turn / 2), it turns by the angle between the two directions, and every
-        point of it lies within ``zone_mm`` of the vertex (its midpoint at zone · tan(turn / 4)).
-        """
-        cos_turn = float(d_in @ d_out)
-        across = d_out - cos_turn * d_in               # towards the inside of the turn
-        sin_turn = float(np.linalg.norm(across))
-        turn = math.atan2(sin_turn, cos_turn)
-        radius = zone_mm / math.tan(0.5 * turn)
-        start = vertex_mm - zone_mm * d_in
-        e1 = -across / sin_turn                         # centre -> start
-        centre = start - radius * e1
-        return Arc(tuple(centre.tolist()), radius, tuple(e1.tolist()), tuple(d_in.tolist()), turn)
-
     @property
     def length_mm(self) -> float:
         return self.radius_mm * self.angle_rad
@@ -164,24 +150,108 @@ class Arc:
         return np.cos(phi) * np.array(self.e2) - np.sin(phi) * np.array(self.e1)
 
 
+@dataclass(frozen=True)
+class Blend:
+    """A corner blend in the plane of the two directions: the tangent turns from ``d_in`` by ``turn_rad``
+    towards ``across`` with the angle turn · (3σ² − 2σ³) at the fraction σ of its length.
+
+    Its curvature 6·turn·σ(1 − σ)/length is 0 at both ends (continuous with the straight pieces, so the
+    weave frame starts and stops turning smoothly) and peaks at 1.5·turn/length in the middle. The shape
+    is symmetric about the corner's bisector, so with the length chosen below it leaves the incoming line
+    ``zone_mm`` before the vertex and joins the outgoing one ``zone_mm`` after it; being convex and tangent
+    to both lines at those points it stays inside their triangle, within ``zone_mm`` of the vertex.
+    Positions come from a table of ``BLEND_SAMPLES`` + 1 points (the tangent integrated exactly enough,
+    see :meth:`corner`), interpolated with cubic Hermite on the exact tangents.
+    """
+
+    start_mm: tuple[float, float, float]
+    d_in: tuple[float, float, float]
+    across: tuple[float, float, float]     # unit, in the plane of the turn, perpendicular to d_in
+    turn_rad: float
+    length_mm: float
+    table_mm: tuple[tuple[float, float, float], ...]     # position at σ = k / BLEND_SAMPLES
+
+    @staticmethod
+    def corner(vertex_mm: Array, d_in: Array, d_out: Array, zone_mm: float) -> "Blend":
+        """The blend of the corner at ``vertex_mm`` from unit ``d_in`` to unit ``d_out`` (0 < turn < 180 deg)."""
+        cos_turn = float(d_in @ d_out)
+        across = d_out - cos_turn * d_in
+        sin_turn = float(np.linalg.norm(across))
+        across /= sin_turn
+        turn = math.atan2(sin_turn, cos_turn)
+        # Unit-length curve: the tangent's integral by the composite Simpson rule, fine enough that the
+        # table's error (~1e-12 of the length) is far below the interpolation's.
+        fine = np.linspace(0.0, 1.0, 2 * BLEND_SAMPLES * BLEND_SUBSTEPS + 1)
+        angle = turn * fine * fine * (3.0 - 2.0 * fine)
+        tangent = np.stack([np.cos(angle), np.sin(angle)], axis=-1)
+        pairs = (tangent[0:-2:2] + 4.0 * tangent[1:-1:2] + tangent[2::2]) / (6.0 * BLEND_SAMPLES * BLEND_SUBSTEPS)
+        unit = np.concatenate([[[0.0, 0.0]], np.cumsum(pairs, axis=0)])[::BLEND_SUBSTEPS]
+        # Chord of the unit curve vs the chord the zone asks for: from vertex - z d_in to vertex + z d_out.
+        length = zone_mm * float(np.linalg.norm(d_in + d_out)) / float(np.linalg.norm(unit[-1]))
+        start = vertex_mm - zone_mm * d_in
+        table = start + length * (unit[:, :1] * d_in + unit[:, 1:] * across)
+        return Blend(tuple(start.tolist()), tuple(d_in.tolist()), tuple(across.tolist()), turn, length,
+                     tuple(map(tuple, table.tolist())))
+
+    @property
+    def min_radius_mm(self) -> float:
+        """The smallest radius of curvature (middle of the blend): length / (1.5 turn)."""
+        return self.length_mm / (1.5 * self.turn_rad)
+
+    def tangent_floats(self, u: float) -> tuple[float, float, float]:
+        a = self.turn_rad * u * u * (3.0 - 2.0 * u)
+        c, s = math.cos(a), math.sin(a)
+        (a0, a1, a2), (b0, b1, b2) = self.d_in, self.across
+        return c * a0 + s * b0, c * a1 + s * b1, c * a2 + s * b2
+
+    def position_floats_mm(self, u: float) -> tuple[float, float, float]:
+        x = min(max(u, 0.0), 1.0) * BLEND_SAMPLES
+        k = min(int(x), BLEND_SAMPLES - 1)
+        f = x - k
+        h = self.length_mm / BLEND_SAMPLES
+        # Cubic Hermite between samples k and k + 1 with the exact tangents (scaled by the step h).
+        f2, f3 = f * f, f * f * f
+        w0, w1 = 1.0 - 3.0 * f2 + 2.0 * f3, 3.0 * f2 - 2.0 * f3
+        v0, v1 = h * (f3 - 2.0 * f2 + f), h * (f3 - f2)
+        p, q = self.table_mm[k], self.table_mm[k + 1]
+        t, r = self.tangent_floats(k / BLEND_SAMPLES), self.tangent_floats((k + 1) / BLEND_SAMPLES)
+        return (w0 * p[0] + w1 * q[0] + v0 * t[0] + v1 * r[0],
+                w0 * p[1] + w1 * q[1] + v0 * t[1] + v1 * r[1],
+                w0 * p[2] + w1 * q[2] + v0 * t[2] + v1 * r[2])
+
+    def tangents(self, u: Array) -> Array:
+        a = (self.turn_rad * u * u * (3.0 - 2.0 * u))[..., None]
+        return np.cos(a) * np.array(self.d_in) + np.sin(a) * np.array(self.across)
+
+    def positions_mm(self, u: Array) -> Array:
+        x = np.clip(u, 0.0, 1.0) * BLEND_SAMPLES
+        k = np.minimum(x.astype(int), BLEND_SAMPLES - 1)
+        f = (x - k)[..., None]
+        h = self.length_mm / BLEND_SAMPLES
+        table = np.array(self.table_mm)
+        t, r = self.tangents(k / BLEND_SAMPLES), self.tangents((k + 1) / BLEND_SAMPLES)
+        return ((1.0 - 3.0 * f**2 + 2.0 * f**3) * table[k] + (3.0 * f**2 - 2.0 * f**3) * table[k + 1]
+                + h * (f**3 - 2.0 * f**2 + f) * t + h * (f**3 - f**2) * r)
+
+
 def _shown(v_mm: Array) -> str:
     return "[" + ", ".join(f"{x:g}" for x in v_mm) + "]"
 
 
 @dataclass(frozen=True)
 class Corner:
-    """A blended corner: teach point ``point``, the zone used, and where its fillet lies on the seam."""
+    """A blended corner: teach point ``point``, the zone used, and where its blend lies on the seam."""
 
     point: int                  # index of the teach point (the vertex)
-    zone_mm: float              # after clipping; the fillet leaves the segments zone_mm from the vertex
+    zone_mm: float              # after clipping; the blend leaves the segments zone_mm from the vertex
     turn_deg: float             # angle between the incoming and the outgoing direction
-    radius_mm: float            # zone_mm / tan(turn / 2)
-    start_s_mm: float           # fillet from here ...
+    min_radius_mm: float        # the blend's smallest radius of curvature (its middle)
+    start_s_mm: float           # blend from here ...
     end_s_mm: float             # ... to here (arc length of the blended path)
 
 
 class Seam:
-    """Carrier path through two or more teach points: segments, arcs and corner fillets.
+    """Carrier path through two or more teach points: segments, arcs and corner blends.
 
     ``corner_zone_mm`` is the zone of every inner teach point whose
     ``zone_mm`` is None; see the module docstring for the blend.
@@ -230,20 +300,20 @@ class Seam:
                 continue
             zones[k] = min(zone, ZONE_CLIP_FRACTION * teach_len[k - 1], ZONE_CLIP_FRACTION * teach_len[k])
             turns[k] = turn
-        # The blended path as pieces: each teach segment keeps what its zones leave, a fillet replaces
+        # The blended path as pieces: each teach segment keeps what its zones leave, a blend replaces
         # the 2 zones around each blended vertex. Piece j runs from pos[j] to pos[j + 1].
         pos, rot, arcs, lengths = [teach_pos[0]], [teach_rot[0]], [], []
         corner_rows, stop_s = [], []
         for i, length in enumerate(teach_len):
             a, b = zones[i], zones[i + 1]
             if a > 0.0:
-                fillet = Arc.fillet(teach_pos[i], dir_in[i - 1], dir_out[i], a)
+                blend = Blend.corner(teach_pos[i], dir_in[i - 1], dir_out[i], a)
                 start_s = sum(lengths)
                 pos.append(teach_pos[i] + a * dir_out[i])
                 rot.append(taught_rotation(i, a / length))
-                arcs.append(fillet)
-                lengths.append(fillet.length_mm)
-                corner_rows.append((i, a, math.degrees(turns[i]), fillet.radius_mm, start_s, sum(lengths)))
+                arcs.append(blend)
+                lengths.append(blend.length_mm)
+                corner_rows.append((i, a, math.degrees(turns[i]), blend.min_radius_mm, start_s, sum(lengths)))
             if i in stops:
                 stop_s.append(sum(lengths))
             if length - a - b > PIECE_MIN_MM:
@@ -255,7 +325,7 @@ class Seam:
         self.stops_mm = tuple(stop_s)
         self._pos = np.array(pos)
         self._rot = np.array(rot)
-        self._arcs = arcs           # per piece: None for a straight piece
+        self._arcs = arcs           # per piece: an Arc, a Blend, or None for a straight piece
         seg = np.diff(self._pos, axis=0)
         self._seg_dir = seg / np.linalg.norm(seg, axis=1)[:, None]       # chords; an arc's tangent varies
         self._cum_mm = np.concatenate([[0.0], np.cumsum(lengths)])
@@ -286,7 +356,7 @@ class Seam:
 
     @property
     def vertex_s_mm(self) -> Array:
-        """Arc length of every piece boundary: the teach points, or the ends of the fillet that replaces one."""
+        """Arc length of every piece boundary: the teach points, or the ends of the blend that replaces one."""
         return self._cum_mm.copy()
 
     def _locate(self, s_mm: float) -> tuple[int, float]:
@@ -318,16 +388,16 @@ class Seam:
         """Vectorised :meth:`position_mm` for an array of arc lengths, (..., 3)."""
         s = np.clip(np.asarray(s_mm, dtype=float), 0.0, self.length_mm)
         out = np.stack([np.interp(s, self._cum_mm, self._pos[:, k]) for k in range(3)], axis=-1)
-        return self._on_arcs(s, out, Arc.positions_mm)
+        return self._on_arcs(s, out, "positions_mm")
 
-    def _on_arcs(self, s: Array, out: Array, of_arc) -> Array:
-        """``out`` with the rows of ``s`` on arc segments replaced by ``of_arc(arc, fraction)``."""
+    def _on_arcs(self, s: Array, out: Array, method: str) -> Array:
+        """``out`` with the rows of ``s`` on curved pieces (arcs, blends) replaced by the piece's ``method(fraction)``."""
         flat_s, flat = s.reshape(-1), out.reshape(-1, 3)
         for i, arc in enumerate(self._arcs):
             if arc is not None:
                 start, end = self._cum_list[i], self._cum_list[i + 1]
                 on = (flat_s >= start) & ((flat_s < end) | (i == len(self._arcs) - 1))
-                flat[on] = of_arc(arc, (flat_s[on] - start) / (end - start))
+                flat[on] = getattr(arc, method)((flat_s[on] - start) / (end - start))
         return flat.reshape(out.shape)
 
     def tangent(self, s_mm: float) -> Array:
@@ -359,7 +429,7 @@ class Seam:
         """Vectorised :meth:`tangent`, (..., 3)."""
         s = np.clip(np.asarray(s_mm, dtype=float), 0.0, self.length_mm)
         i = np.clip(np.searchsorted(self._cum_mm, s, side="right") - 1, 0, len(self._seg_dir) - 1)
-        return self._on_arcs(s, self._seg_dir[i], Arc.tangents)
+        return self._on_arcs(s, self._seg_dir[i], "tangents")
 
     def groove_frames(self, s_mm: ArrayLike) -> Array:
         """Vectorised :meth:`groove_frame`, (..., 3, 3)."""
