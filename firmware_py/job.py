@@ -51,6 +51,7 @@ class PassJob:
         sequencer = StitchSequencer(
             self.stitches, self.settings.arc, program.crater, motion, program.arc_loss,
             weave_enabled=self.settings.weave.enabled, weave_phase_continuous=self.weave_phase_continuous,
+            stops_mm=self.seam.stops_mm,
         )
         torch = TorchPath(self.seam, self.settings.bead, weave, self.stitches[0].start_mm, motion.tick_s)
         return PassRuntime(self, sequencer, torch, motion.tick_s)

@@ -405,11 +405,16 @@ class StitchSequencer:
     ``stitches`` from :func:`layout_stitches` (arc lengths along one seam).
     ``weave_enabled`` sets ``weave_active`` in WELD; ``weave_phase_continuous``
     keeps the weave phase across stitches (no reset flag after the first).
+    ``stops_mm``: arc lengths where every move along the seam (weld, air
+    move, restart back-up) comes to rest, a rest-to-rest trapezoid per leg
+    (``Seam.stops_mm``: corners with zone 0); the ramp-down crater's speed
+    ramp and the back step run through them.
     """
 
     def __init__(self, stitches: Sequence[StitchSpan], arc: ArcSettings, crater: CraterSettings,
                  motion: MotionSettings, arc_loss: ArcLossPolicy = ArcLossPolicy(),
-                 weave_enabled: bool = False, weave_phase_continuous: bool = False) -> None:
+                 weave_enabled: bool = False, weave_phase_continuous: bool = False,
+                 stops_mm: Sequence[float] = ()) -> None:
         if not stitches:
             raise UserError("stitch: no stitch to weld")
         self.stitches = tuple(stitches)
@@ -446,6 +451,8 @@ class StitchSequencer:
         self._move_origin = 0.0
         self._move_sign = 1.0
         self._move_on_lift = False
+        self._stops_mm = tuple(stops_mm)
+        self._legs: tuple[tuple[float, ...], float, float, bool] | None = None   # _start_leg's arguments of the next leg
         self._attempt = 0
         self._restarts = 0
         self._restart_s = 0.0
@@ -565,7 +572,25 @@ class StitchSequencer:
     def _goto(self, state: StitchState, timer: int = 0) -> None:
         self._state, self._timer, self._ticks_in_state = state, timer, 0
 
+    def _start_seam_move(self, target_mm: float, v_max_mm_s: float, ramp_end: bool = False) -> None:
+        """Move along the seam to ``target_mm``, resting at every stop on the way; ``ramp_end``: arrive at
+        up to ``v_max_mm_s`` (what the acceleration allows over the last leg) for the ramp-down crater."""
+        sign = 1.0 if target_mm >= self._s else -1.0
+        stops = sorted((x for x in self._stops_mm
+                        if sign * (x - self._s) > LENGTH_TOL_MM and sign * (target_mm - x) > LENGTH_TOL_MM),
+                       key=lambda x: sign * x)
+        self._start_leg((*stops, target_mm), v_max_mm_s, sign, ramp_end)
+
+    def _start_leg(self, ends_mm: tuple[float, ...], v_max_mm_s: float, sign: float, ramp_end: bool) -> None:
+        a = self.motion.accel_mm_s2
+        d = abs(ends_mm[0] - self._s)
+        last = len(ends_mm) == 1
+        v_end = min(v_max_mm_s, math.sqrt(2.0 * a * d)) if ramp_end and last else 0.0
+        self._start_move(TrapezoidMove.plan(d, v_max_mm_s, a, v_end_mm_s=v_end), sign)
+        self._legs = None if last else (ends_mm[1:], v_max_mm_s, sign, ramp_end)
+
     def _start_move(self, move: TrapezoidMove, sign: float, on_lift: bool = False) -> None:
+        self._legs = None
         self._move, self._move_sign, self._move_on_lift = move, sign, on_lift
         self._move_origin = self._lift if on_lift else self._s
         self._timer = self._move_ticks = move.ticks(self._dt)
@@ -593,12 +618,9 @@ class StitchSequencer:
 
     def _enter_weld(self) -> None:
         span = self.stitches[self._stitch]
-        target = span.end_mm - self._ramp_mm
-        v, a = self.motion.travel_speed_mm_s, self.motion.accel_mm_s2
-        ramp = self.crater.mode == "ramp_down"
-        v_end = min(v, math.sqrt(2.0 * a * max(0.0, target - self._s))) if ramp else 0.0
+        target = max(self._s, span.end_mm - self._ramp_mm)
         self._goto(StitchState.WELD)
-        self._start_move(TrapezoidMove.plan(max(0.0, target - self._s), v, a, v_end_mm_s=v_end), +1.0)
+        self._start_seam_move(target, self.motion.travel_speed_mm_s, ramp_end=self.crater.mode == "ramp_down")
 
     def _enter_crater(self) -> None:
         self._goto(StitchState.CRATER)
@@ -638,9 +660,7 @@ class StitchSequencer:
         if self._stitch + 1 < len(self.stitches) and self._operator_end != "finish":
             self._stitch += 1
             self._goto(StitchState.AIR_MOVE)
-            target = self.stitches[self._stitch].start_mm
-            self._start_move(TrapezoidMove.plan(abs(target - self._s), self.motion.air_speed_mm_s,
-                                                self.motion.accel_mm_s2), 1.0 if target >= self._s else -1.0)
+            self._start_seam_move(self.stitches[self._stitch].start_mm, self.motion.air_speed_mm_s)
             if not self.weave_phase_continuous:
                 self._reset_pending = True
         else:
@@ -650,8 +670,7 @@ class StitchSequencer:
 
     def _enter_restart_backup(self) -> None:
         self._goto(StitchState.RESTART_BACKUP)
-        self._start_move(TrapezoidMove.plan(max(0.0, self._s - self._restart_s), self.motion.air_speed_mm_s,
-                                            self.motion.accel_mm_s2), -1.0)
+        self._start_seam_move(min(self._s, self._restart_s), self.motion.air_speed_mm_s)
 
     def _enter_depart(self) -> None:
         self._goto(StitchState.DEPART)
@@ -682,6 +701,9 @@ class StitchSequencer:
         else:
             self._s, self._speed = pos, self._move_sign * speed
         self._timer = whole_ticks(total_s - self._move_t, self._dt)
+        if self._timer == 0 and self._legs is not None:     # at rest on a stop: the next leg starts
+            self._start_leg(*self._legs)
+            return False
         return self._timer == 0
 
     def _count_down(self) -> bool:
