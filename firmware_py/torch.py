@@ -18,8 +18,16 @@ smoothstep. The torch therefore starts and ends every weld on the centre
 line with zero lateral speed and bounded acceleration, instead of jumping
 to full lateral speed (a sine starts at its steepest) or freezing mid
 stroke — steps the drives' acceleration limits would refuse.
+
+At a stop on the seam (a corner with zone 0, ``Seam.stops_mm``) the weave
+direction W = T × A turns with the outgoing segment at once; the offset is
+therefore also faded by a smoothstep of the distance to the nearest stop,
+to 0 at the vertex over ``STOP_WEAVE_FADE_MM`` either side, so it turns at
+zero offset instead of jumping by up to twice the amplitude.
 """
 from __future__ import annotations
+
+import bisect
 
 import numpy as np
 from numpy.typing import NDArray
@@ -32,6 +40,7 @@ from firmware_py.pattern.weave import WeaveGenerator
 Array = NDArray[np.float64]
 
 WEAVE_RAMP_S = 0.2
+STOP_WEAVE_FADE_MM = 3.0
 _NO_OFFSET_MM = (0.0, 0.0, 0.0)
 
 
@@ -63,7 +72,14 @@ class TorchPath:
             return 1.0
         out = self.weave.step(self.seam.tangent(self._s_mm), self.seam.rotation(self._s_mm)[:, 2], abs(ds_mm))
         u = self._ramp
-        self._offset_mm = (out.offset_mm * (u * u * (3.0 - 2.0 * u))).tolist()
+        envelope = u * u * (3.0 - 2.0 * u)
+        stops = self.seam.stops_mm
+        if stops:
+            k = bisect.bisect_left(stops, self._s_mm)
+            gap_mm = min(abs(self._s_mm - stops[j]) for j in (k - 1, k) if 0 <= j < len(stops))
+            f = min(1.0, gap_mm / STOP_WEAVE_FADE_MM)
+            envelope *= f * f * (3.0 - 2.0 * f)
+        self._offset_mm = (out.offset_mm * envelope).tolist()
         return out.travel_scale if welding else 1.0
 
     def pose(self, cmd: StitchCommand) -> list[list[float]]:

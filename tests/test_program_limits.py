@@ -348,8 +348,9 @@ ZIGZAG = ("[[seam]]\npoints = [ { pos_mm = [450, -5000, 100], rpy_deg = [180, 0,
 
 
 @pytest.mark.parametrize("extra, seam, message", [
-    ("[stitch]\nlength_mm = 1\npitch_mm = 2", ZIGZAG,       # ceil(20010 / 2) + 1 stitches at most
-     "seam[0].stitch.pitch_mm: 1 mm stitches every 2 mm make about 10006 stitches along the 20010 mm seam, "
+    # 20010 mm of polyline, less 4 - 3.305 mm at each of its two 90 deg corners blended with the 2 mm zone
+    ("[stitch]\nlength_mm = 1\npitch_mm = 2", ZIGZAG,       # ceil(20008.6 / 2) + 1 stitches at most
+     "seam[0].stitch.pitch_mm: 1 mm stitches every 2 mm make about 10006 stitches along the 20008.6 mm seam, "
      "above the 10000 a seam may have"),
     ("", SEAM * 1001, "seam: 1001 [[seam]] tables, above the 1000 a program may have"),
     (FILLET + "[[multipass.pass]]\nlayer = 1\n" * 501, SEAM, "multipass.pass: 501 tables, above the 500"),

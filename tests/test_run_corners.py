@@ -11,6 +11,8 @@ import pytest
 from scipy.integrate import quad
 
 import dh_fk
+from firmware_py.preflight import preflight
+from firmware_py.program import parse_program
 from run_log import run_program
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
@@ -99,3 +101,15 @@ def test_weave_goes_round_each_corner_without_a_step(box):
     assert near.sum() > 4 * 400                              # every corner is crossed, slowly
     assert step.max() <= 1.03 * bound_mm
     assert step[near].max() <= 1.03 * bound_mm
+
+
+def test_zone_zero_stops_at_every_vertex_with_the_weave_faded_there(tmp_path):
+    # The same box with motion.corner_zone_mm = 0: pre-flight (the loop's own code, dry) accepts it, and the
+    # joint path through dh_fk stands still on each vertex itself (the weave faded to 0 there).
+    text = (EXAMPLES / "box_fillet.toml").read_text().replace("corner_zone_mm = 2.0", "corner_zone_mm = 0.0")
+    plan = preflight(parse_program(text))
+    tcp = dh_fk.tcp_mm(plan.passes[0].q_rad)
+    for v in VERTICES_MM:
+        k = int(np.argmin(np.linalg.norm(tcp[:, :2] - v, axis=1)))
+        assert np.linalg.norm(tcp[k] - [*v, Z_MM]) < 1e-3
+        assert np.linalg.norm(tcp[k + 1] - tcp[k - 1]) < 1e-3        # at rest there
