@@ -26,6 +26,16 @@ _WELD = StitchState.WELD
 
 
 @dataclass(frozen=True)
+class CornerSlowdown:
+    """A stretch of the seam (a corner blend) welded at ``speed_mm_s`` below the travel speed: pre-flight's
+    answer to a corner the joints cannot follow at full speed (:func:`firmware_py.preflight.preflight`)."""
+
+    start_mm: float
+    end_mm: float
+    speed_mm_s: float
+
+
+@dataclass(frozen=True)
 class PassJob:
     """One run along one seam: which seam, which bead, with which settings."""
 
@@ -39,6 +49,7 @@ class PassJob:
     interpass_wait_s: float
     skipped_stitch: StitchSpan | None = None     # the remainder at the seam end left unwelded (the layout's)
     skipped_reason: str = ""
+    slowdowns: tuple[CornerSlowdown, ...] = ()
 
     @property
     def label(self) -> str:
@@ -69,6 +80,12 @@ class PassRuntime:
         motion = sequencer.motion
         self._feed = 1.0
         self._feed_step = motion.accel_mm_s2 * tick_s / motion.travel_speed_mm_s
+        self._s_mm = job.stitches[0].start_mm
+        # A slowdown is entered at its speed: the feed starts falling this far ahead (the braking distance
+        # at the motion acceleration and two ticks), and it applies to WELD only.
+        v = motion.travel_speed_mm_s
+        self._slow = tuple((sd.start_mm - (v * v / (2.0 * motion.accel_mm_s2) + 2.0 * v * tick_s),
+                            sd.end_mm + 2.0 * v * tick_s, sd.speed_mm_s / v) for sd in job.slowdowns)
 
     def start_pose(self) -> NDArray[np.float64]:
         """T_base_tcp (m) where the pass begins: above the first stitch by the approach lift."""
@@ -86,9 +103,12 @@ class PassRuntime:
         # motion acceleration, never in one tick: a step from travel speed to 0
         # would be an acceleration of v/dt (7 m/s^2 at 7 mm/s), beyond the joints.
         target = share * feed_scale
+        if self._slow and welding:
+            target = min([target] + [ratio for lo, hi, ratio in self._slow if lo <= self._s_mm <= hi])
         self._feed = min(max(target, self._feed - self._feed_step), self._feed + self._feed_step)
         cmd = self.sequencer.step(feedback, feed_scale=self._feed)
         self._speed_mm_s = abs(cmd.speed_mm_s)
+        self._s_mm = cmd.s_mm
         return cmd, self.torch.pose(cmd)
 
     @property

@@ -9,6 +9,12 @@ the joint velocity and acceleration limits (each joint's rating, capped by
 the emulated drives' limits: :func:`cell_robot`). The first violation is reported
 with the seam, the pass, the distance along the seam and the joint.
 
+Corner slowdowns: when the first violation of a pass lies on a corner blend
+(or within ``SLOWDOWN_MARGIN_MM`` of it), the pass is dry-run again with that
+blend welded slower (``SLOWDOWN_FACTOR`` of its speed each time, down to the
+sanity minimum of travel speeds); the live run follows the same slowed job,
+and the run report lists every slowdown. Elsewhere a violation is an error.
+
 The joint moves between passes (MOVE_TO_START, to the next pass, HOME) are
 planned within the limits by :class:`firmware_py.motion.JointMove` and need
 no check beyond their end points, which are the passes' start and end.
@@ -18,21 +24,24 @@ from __future__ import annotations
 from array import array
 
 import threading
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
 
 from canbus.errors import UserError
 from canbus.nodes.servo import ServoLimits
-from firmware_py.job import PassJob, PassRuntime, plan_passes
+from firmware_py.job import CornerSlowdown, PassJob, PassRuntime, plan_passes
 from firmware_py.kinematics import DHRobot, UnreachablePoseError
+from firmware_py.pattern.checks import TRAVEL_SPEED_MIN_MM_S
 from firmware_py.pattern.stitch import ArcFeedback, ArcMode, StitchState
 from firmware_py.program import MAX_PASS_TICKS, Program
 
 Array = NDArray[np.float64]
 
 ARC_DETECT_S = 0.016          # the Yaskawa EH500 figure (shared/notes/welding.md)
+SLOWDOWN_FACTOR = 0.7        # a corner the joints cannot follow is retried at this share of its speed
+SLOWDOWN_MARGIN_MM = 3.0     # a violation this close to a blend is the blend's (the weave and the ramps spread it)
 _POSE_CHUNK = 8192             # poses a dry run keeps as lists before packing them into an array
 # MAX_PASS_TICKS (firmware_py.program): loading refuses a pass whose estimated ticks exceed it, and
 # the estimate bounds the dry run from above, so here it is only the runaway guard.
@@ -40,6 +49,14 @@ _POSE_CHUNK = 8192             # poses a dry run keeps as lists before packing t
 
 class PreflightError(UserError):
     """The program cannot be executed; the message names where and why."""
+
+
+class RateLimitError(PreflightError):
+    """A joint speed or acceleration above its limit at ``s_mm`` along the seam."""
+
+    def __init__(self, message: str, s_mm: float) -> None:
+        super().__init__(message)
+        self.s_mm = s_mm
 
 
 @dataclass(frozen=True)
@@ -73,6 +90,14 @@ class FlightPlan:
     @property
     def weld_ticks(self) -> int:
         return sum(len(p.s_mm) for p in self.passes)
+
+    @property
+    def corner_slowdowns(self) -> list[dict[str, object]]:
+        """Every corner blend welded below the travel speed (the run report's ``corner_slowdowns``):
+        seam, pass, the blend's middle along the seam and its (lowest) speed."""
+        return [{"seam": p.job.seam_name, "pass": p.job.number,
+                 "at_mm": round(0.5 * (sd.start_mm + sd.end_mm), 3), "speed_mm_s": round(sd.speed_mm_s, 4)}
+                for p in self.passes for sd in p.job.slowdowns]
 
     @property
     def skipped_stitches(self) -> list[dict[str, object]]:
@@ -175,11 +200,36 @@ def check_rates(job: PassJob, q: Array, s_mm: Array, robot: DHRobot, tick_s: flo
         ratio = np.abs(values) / limit
         k, j = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
         if ratio[k, j] > 1.0:
-            raise PreflightError(
+            raise RateLimitError(
                 f"{job.label}: joint {j + 1} {name} {np.degrees(abs(values[k, j])):.1f} {unit} exceeds its "
-                f"limit {np.degrees(limit[j]):.1f} {unit} at {s_mm[k + 1]:.1f} mm along {job.seam_name}")
+                f"limit {np.degrees(limit[j]):.1f} {unit} at {s_mm[k + 1]:.1f} mm along {job.seam_name}",
+                float(s_mm[k + 1]))
         peaks.append(float(ratio[k, j]))
     return peaks[0], peaks[1]
+
+
+def _fitted_pass(program: Program, job: PassJob, robot: DHRobot,
+                 q_ref: Array) -> tuple[PassJob, Array, Array, tuple[float, float]]:
+    """(job with the corner slowdowns it needs, joint path, s_mm, peak ratios); see the module docstring."""
+    tick_s = program.motion.tick_s
+    while True:
+        poses, s_mm = dry_run(program, job)
+        q = solve_pass(job, poses, s_mm, robot, q_ref)
+        try:
+            return job, q, s_mm, check_rates(job, q, s_mm, robot, tick_s)
+        except RateLimitError as exc:
+            corner = next((c for c in job.seam.corners if c.start_s_mm - SLOWDOWN_MARGIN_MM <= exc.s_mm
+                           <= c.end_s_mm + SLOWDOWN_MARGIN_MM), None)
+            if corner is None:
+                raise
+            slow = {(sd.start_mm, sd.end_mm): sd.speed_mm_s for sd in job.slowdowns}
+            key = (corner.start_s_mm, corner.end_s_mm)
+            speed = SLOWDOWN_FACTOR * slow.get(key, job.settings.travel_speed_mm_s)
+            if speed < TRAVEL_SPEED_MIN_MM_S:
+                raise PreflightError(f"{exc} (a corner blend, still at {speed / SLOWDOWN_FACTOR:.2g} mm/s: "
+                                     f"raise seam[{job.seam_index}].points[{corner.point}].zone_mm)") from None
+            slow[key] = speed
+            job = replace(job, slowdowns=tuple(CornerSlowdown(lo, hi, v) for (lo, hi), v in sorted(slow.items())))
 
 
 def cell_robot(program: Program, drive: ServoLimits = ServoLimits()) -> DHRobot:
@@ -192,14 +242,11 @@ def preflight(program: Program) -> FlightPlan:
     """Dry-run and check the whole program; raises :class:`PreflightError` (a ``UserError``)."""
     robot = cell_robot(program)
     q_home = home_position(program, robot)
-    tick_s = program.motion.tick_s
     plans = []
     q_ref = q_home
     peak_v = peak_a = 0.0
     for job in plan_passes(program):
-        poses, s_mm = dry_run(program, job)
-        q = solve_pass(job, poses, s_mm, robot, q_ref)
-        v, a = check_rates(job, q, s_mm, robot, tick_s)
+        job, q, s_mm, (v, a) = _fitted_pass(program, job, robot, q_ref)
         peak_v, peak_a = max(peak_v, v), max(peak_a, a)
         plans.append(PassPlan(job, q, s_mm))
         q_ref = q[-1]

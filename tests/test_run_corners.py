@@ -21,6 +21,7 @@ EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 # 7 mm/s, sine 1.5 mm at 1 Hz, default zone 2 mm at the four 90 deg corners, torch down.
 VERTICES_MM = np.array([[470.0, -30.0], [470.0, 30.0], [390.0, 30.0], [390.0, -30.0]])
 Z_MM, SPEED_MM_S, AMPLITUDE_MM, FREQUENCY_HZ, ZONE_MM = 100.0, 7.0, 1.5, 1.0, 2.0
+TRAVEL_MIN_MM_S = 0.5          # docs/program.md: the sanity minimum of travel speeds
 
 
 def blend_length_mm(zone_mm: float, turn_rad: float) -> float:
@@ -41,7 +42,7 @@ def to_polyline_mm(p: np.ndarray) -> np.ndarray:
 @pytest.fixture(scope="module")
 def box(tmp_path_factory):
     run = run_program(tmp_path_factory.mktemp("box"), EXAMPLES / "box_fillet.toml")
-    assert run.exit_code == 0 and run.report["stitches"] == 1
+    assert run.exit_code == 0 and run.report["stitches"] == 1 and run.report["corner_slowdowns"] == []
     t, q = run.setpoints()
     changes = run.arc_changes()
     on = next(tt for tt, m in changes if m == "ARC_ON")
@@ -113,3 +114,38 @@ def test_zone_zero_stops_at_every_vertex_with_the_weave_faded_there(tmp_path):
         k = int(np.argmin(np.linalg.norm(tcp[:, :2] - v, axis=1)))
         assert np.linalg.norm(tcp[k] - [*v, Z_MM]) < 1e-3
         assert np.linalg.norm(tcp[k + 1] - tcp[k - 1]) < 1e-3        # at rest there
+
+
+def test_a_corner_the_joints_cannot_follow_is_welded_slower_and_reported(tmp_path):
+    # A 0.2 mm zone: the weave frame turns 90 deg over a 0.33 mm blend, too fast for the joints at 7 mm/s.
+    # Pre-flight slows those blends until the joints follow; the report lists each, and the log shows it.
+    zone_mm = 0.2
+    program = tmp_path / "box_tight.toml"
+    program.write_text((EXAMPLES / "box_fillet.toml").read_text()
+                       .replace("corner_zone_mm = 2.0", f"corner_zone_mm = {zone_mm}"))
+    run = run_program(tmp_path, program)
+    assert run.exit_code == 0
+    slowdowns = run.report["corner_slowdowns"]
+    # the vertices lie 40, 100, 180 and 240 mm round the polyline from the start (less the blends' savings)
+    assert [s["at_mm"] for s in slowdowns] == pytest.approx([40.0, 100.0, 180.0, 240.0], abs=0.5)
+    t, q = run.setpoints()
+    changes = run.arc_changes()
+    weld = (t > next(tt for tt, m in changes if m == "ARC_ON")) & (t < next(tt for tt, m in changes if m == "CRATER"))
+    t, tcp = t[weld], dh_fk.tcp_mm(q)[weld, :2]
+    blend_mm = blend_length_mm(zone_mm, math.pi / 2)
+    sides = list(zip(VERTICES_MM, np.roll(VERTICES_MM, -1, axis=0)))
+    for k, slow in enumerate(slowdowns):
+        v_c = slow["speed_mm_s"]
+        assert TRAVEL_MIN_MM_S <= v_c < SPEED_MM_S
+        vertex = VERTICES_MM[k]
+        d_in = (vertex - sides[k - 1][0]) / np.linalg.norm(vertex - sides[k - 1][0])
+        d_out = (sides[k][1] - vertex) / np.linalg.norm(sides[k][1] - vertex)
+        # 2.5 mm before the vertex on the incoming side, 2.5 mm after it on the outgoing one: the carrier is
+        # on the straights there (the blend is within 0.2 mm), the weave is across them, and beyond its 1.5 mm.
+        near = np.linalg.norm(tcp - vertex, axis=1) < 5.0
+        t_in = t[np.flatnonzero(near & ((tcp - vertex) @ d_in > -2.5))[0]]
+        t_out = t[np.flatnonzero(near & ((tcp - vertex) @ d_out > 2.5) & (t > t_in))[0]]
+        straight_mm = 2.0 * (2.5 - zone_mm)
+        # at most 7 mm/s on the straights and at most v_c on the blend; at least v_c everywhere
+        assert straight_mm / SPEED_MM_S + blend_mm / v_c - 0.002 <= t_out - t_in
+        assert t_out - t_in <= (straight_mm + blend_mm) / v_c + 0.002

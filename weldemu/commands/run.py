@@ -143,6 +143,9 @@ def main(args: argparse.Namespace) -> int:
         for skipped in plan.skipped_stitches:
             print(f"weldemu run: note: {skipped['seam']}: the {skipped['length_mm']:g} mm from {skipped['start_mm']:g} mm "
                   f"to the seam end are not welded ({skipped['reason']})", file=sys.stderr)
+        for slow in plan.corner_slowdowns:
+            print(f"weldemu run: note: {slow['seam']}: the corner at {slow['at_mm']:g} mm is welded at "
+                  f"{slow['speed_mm_s']:g} mm/s, below the travel speed, for the joints' limits", file=sys.stderr)
     tick_s = program.motion.tick_s
     feedback_timeout_s, heartbeat_timeout_s = timeouts_s(args)
     cell = Cell(args, no_nodes=args.no_nodes, inject=args.inject, log_path=args.log,
@@ -174,6 +177,7 @@ def main(args: argparse.Namespace) -> int:
         cell.close()
     report = ctrl.report()
     report["skipped_stitches"] = plan.skipped_stitches
+    report["corner_slowdowns"] = plan.corner_slowdowns
     if report["log_error"] is None:
         report["log_error"] = cell.log_error
     if console is not None:
