@@ -67,7 +67,8 @@ TURN_MAX_RAD = math.radians(175.0)   # a sharper turn is a reversal: the blend s
 ZONE_CLIP_FRACTION = 0.5    # a zone takes at most this share of each neighbouring segment: zones never overlap
 PIECE_MIN_MM = 1e-9         # a straight piece left shorter than this by two zones is dropped
 BLEND_SAMPLES = 64          # steps of a corner blend's table: Hermite error ~ (length/64)^4 |p''''| / 384, nm
-BLEND_SUBSTEPS = 16         # Simpson pairs per table step when integrating the blend's tangent
+_GAUSS_X, _GAUSS_W = np.polynomial.legendre.leggauss(4)        # nodes and weights on [-1, 1] ...
+_GAUSS_X, _GAUSS_W = 0.5 * (_GAUSS_X + 1.0), 0.5 * _GAUSS_W      # ... moved to [0, 1]
 
 
 @dataclass(frozen=True)
@@ -179,13 +180,12 @@ class Blend:
         sin_turn = float(np.linalg.norm(across))
         across /= sin_turn
         turn = math.atan2(sin_turn, cos_turn)
-        # Unit-length curve: the tangent's integral by the composite Simpson rule, fine enough that the
-        # table's error (~1e-12 of the length) is far below the interpolation's.
-        fine = np.linspace(0.0, 1.0, 2 * BLEND_SAMPLES * BLEND_SUBSTEPS + 1)
-        angle = turn * fine * fine * (3.0 - 2.0 * fine)
-        tangent = np.stack([np.cos(angle), np.sin(angle)], axis=-1)
-        pairs = (tangent[0:-2:2] + 4.0 * tangent[1:-1:2] + tangent[2::2]) / (6.0 * BLEND_SAMPLES * BLEND_SUBSTEPS)
-        unit = np.concatenate([[[0.0, 0.0]], np.cumsum(pairs, axis=0)])[::BLEND_SUBSTEPS]
+        # Unit-length curve: the tangent integrated over each table step by 4-point Gauss-Legendre
+        # (error ~ step^8 of the length, far below the interpolation's).
+        sigma = (np.arange(BLEND_SAMPLES)[:, None] + _GAUSS_X) / BLEND_SAMPLES
+        angle = turn * sigma * sigma * (3.0 - 2.0 * sigma)
+        steps = np.stack([np.cos(angle) @ _GAUSS_W, np.sin(angle) @ _GAUSS_W], axis=-1) / BLEND_SAMPLES
+        unit = np.concatenate([[[0.0, 0.0]], np.cumsum(steps, axis=0)])
         # Chord of the unit curve vs the chord the zone asks for: from vertex - z d_in to vertex + z d_out.
         length = zone_mm * float(np.linalg.norm(d_in + d_out)) / float(np.linalg.norm(unit[-1]))
         start = vertex_mm - zone_mm * d_in
@@ -290,8 +290,8 @@ class Seam:
         turns = [0.0] * len(points)
         stops = []
         for k in range(1, len(points) - 1):
-            turn = math.atan2(float(np.linalg.norm(np.cross(dir_in[k - 1], dir_out[k]))),
-                              float(dir_in[k - 1] @ dir_out[k]))
+            cos_turn = float(dir_in[k - 1] @ dir_out[k])
+            turn = math.atan2(float(np.linalg.norm(dir_out[k] - cos_turn * dir_in[k - 1])), cos_turn)
             if turn < TANGENT_TOL_RAD:
                 continue                # collinear, or an arc continuing tangentially: no corner
             zone = corner_zone_mm if points[k].zone_mm is None else points[k].zone_mm
