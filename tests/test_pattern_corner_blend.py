@@ -77,7 +77,8 @@ def test_tangent_and_curvature_are_continuous_where_the_blend_meets_the_lines():
             assert np.linalg.norm(a - 2 * b + c) / h**2 < 0.01     # κ ≈ 0 (the middle has 0.71 /mm)
     s = np.linspace(0.0, seam.length_mm, 20001)
     t = seam.tangents(s)
-    assert np.linalg.norm(np.diff(t, axis=0), axis=1).max() < 1.5 * (math.pi / 2) / 3.305 * np.diff(s)[0] * 1.01
+    kappa_max = 1.5 * (math.pi / 2) / expected_length_mm(2.0, math.pi / 2)       # the tangent turns no faster
+    assert np.linalg.norm(np.diff(t, axis=0), axis=1).max() < kappa_max * np.diff(s)[0] * 1.01
 
 
 def test_zone_is_clipped_to_half_the_shorter_segment():
