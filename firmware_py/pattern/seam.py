@@ -1,16 +1,35 @@
-"""Carrier geometry of a seam: a polyline of teach points, and the speed profile.
+"""Carrier geometry of a seam: teach points, segments, blended corners, and the speed profile.
 
 Conventions
 - Positions in mm, base frame; orientations as rotation matrices built from
   the program's RPY in degrees with :func:`firmware_py.transforms.rpy_to_matrix`
-  (R = Rz·Ry·Rx). ``s_mm`` is the arc length along the polyline from the
-  first teach point, 0 <= s <= ``length_mm``.
+  (R = Rz·Ry·Rx). ``s_mm`` is the arc length along the carrier path (the
+  blended one) from the first teach point, 0 <= s <= ``length_mm``.
 - Between two teach points the position is linear in s, or, when the second
   point carries ``via_mm``, on the circular arc from the first point through
   ``via_mm`` to the second (at constant speed in s); the orientation is the
   geodesic (slerp) between the two teach orientations, in proportion to s.
-- Tangent T at s is the direction of the segment (the arc's tangent) at s; at
-  an inner teach point (a corner) it is the outgoing segment's direction.
+- Corners (an inner teach point where the direction turns): with a zone z
+  (the point's ``zone_mm``, else the seam's ``corner_zone_mm``) the path
+  leaves the incoming segment z before the vertex and joins the outgoing one
+  z after it along a :class:`Blend` tangent to both, in their plane, whose
+  tangent angle turns as a cubic smoothstep of its arc length: curvature is
+  continuous (0 where it meets the lines, at most 1.5·turn/length in the
+  middle), so the weave frame W = T × A starts and stops turning smoothly.
+  A circular fillet would be simpler but its curvature steps from 0 to 1/r:
+  the weave offset, rotating with T, would step in velocity by A·v/r at both
+  ends (1.5 mm · 7 mm/s / 2 mm = 5 mm/s in one tick), beyond the joints'
+  acceleration limits. Every point of the blend lies within z of the vertex.
+  z is clipped to ``ZONE_CLIP_FRACTION`` (half) of each neighbouring
+  segment, so two zones never overlap. Over the blend the orientation is the
+  slerp from the incoming segment's orientation at the blend start to the
+  outgoing one's at its end. Zone 0, a corner next to a circular arc, or a
+  turn above ``TURN_MAX_RAD`` (a reversal) is not blended: it is a stop
+  (``stops_mm``), where the sequencer brings the carrier to rest.
+- The path is stored as pieces (straight pieces, arcs, blends) joined end
+  to end; ``vertex_s_mm`` gives their boundaries.
+- Tangent T at s is the direction of the piece (the arc's tangent) at s; at
+  a stop it is the outgoing segment's direction.
 - Groove frame at s (columns x, y, z): x = T; z = "up out of the groove" =
   minus the tool z axis (the torch approach direction A points into the
   work), made orthogonal to T; y = z × x. With the torch pointing down and
@@ -43,6 +62,13 @@ SEGMENT_MIN_MM = 1e-3       # shorter segments are a teaching mistake, not geome
 ARC_ANGLE_MAX_DEG = 359.0   # nearer a full turn the end almost meets the start: the circle is ill-defined
 COLLINEAR_SIN_MIN = 1e-6    # sine of the angle at the via point below this: no circle through the three
 PARALLEL_TOL = 1e-6         # |T x A| below this: torch along the travel direction
+TANGENT_TOL_RAD = 1e-6      # a junction turning less is no corner (collinear points, an arc continued tangentially)
+TURN_MAX_RAD = math.radians(175.0)   # a sharper turn is a reversal: the blend shrinks to a point (length ~ z·cos(turn/2))
+ZONE_CLIP_FRACTION = 0.5    # a zone takes at most this share of each neighbouring segment: zones never overlap
+PIECE_MIN_MM = 1e-9         # a straight piece left shorter than this by two zones is dropped
+BLEND_SAMPLES = 64          # steps of a corner blend's table: Hermite error ~ (length/64)^4 |p''''| / 384, nm
+_GAUSS_X, _GAUSS_W = np.polynomial.legendre.leggauss(4)        # nodes and weights on [-1, 1] ...
+_GAUSS_X, _GAUSS_W = 0.5 * (_GAUSS_X + 1.0), 0.5 * _GAUSS_W      # ... moved to [0, 1]
 
 
 @dataclass(frozen=True)
@@ -51,11 +77,13 @@ class TeachPoint:
 
     ``via_mm``: a point on the circular arc from the previous teach point to
     this one (no orientation of its own); None for a straight segment.
+    ``zone_mm``: the corner zone at this point (0: stop here); None: the seam's.
     """
 
     pos_mm: tuple[float, float, float]
     rpy_deg: tuple[float, float, float]
     via_mm: tuple[float, float, float] | None = None
+    zone_mm: float | None = None
 
 
 @dataclass(frozen=True)
@@ -123,49 +151,197 @@ class Arc:
         return np.cos(phi) * np.array(self.e2) - np.sin(phi) * np.array(self.e1)
 
 
+@dataclass(frozen=True)
+class Blend:
+    """A corner blend in the plane of the two directions: the tangent turns from ``d_in`` by ``turn_rad``
+    towards ``across`` with the angle turn · (3σ² − 2σ³) at the fraction σ of its length.
+
+    Its curvature 6·turn·σ(1 − σ)/length is 0 at both ends (continuous with the straight pieces, so the
+    weave frame starts and stops turning smoothly) and peaks at 1.5·turn/length in the middle. The shape
+    is symmetric about the corner's bisector, so with the length chosen below it leaves the incoming line
+    ``zone_mm`` before the vertex and joins the outgoing one ``zone_mm`` after it; being convex and tangent
+    to both lines at those points it stays inside their triangle, within ``zone_mm`` of the vertex.
+    Positions come from a table of ``BLEND_SAMPLES`` + 1 points (the tangent integrated exactly enough,
+    see :meth:`corner`), interpolated with cubic Hermite on the exact tangents.
+    """
+
+    start_mm: tuple[float, float, float]
+    d_in: tuple[float, float, float]
+    across: tuple[float, float, float]     # unit, in the plane of the turn, perpendicular to d_in
+    turn_rad: float
+    length_mm: float
+    table_mm: tuple[tuple[float, float, float], ...]     # position at σ = k / BLEND_SAMPLES
+
+    @staticmethod
+    def corner(vertex_mm: Array, d_in: Array, d_out: Array, zone_mm: float) -> "Blend":
+        """The blend of the corner at ``vertex_mm`` from unit ``d_in`` to unit ``d_out`` (0 < turn < 180 deg)."""
+        cos_turn = float(d_in @ d_out)
+        across = d_out - cos_turn * d_in
+        sin_turn = float(np.linalg.norm(across))
+        across /= sin_turn
+        turn = math.atan2(sin_turn, cos_turn)
+        # Unit-length curve: the tangent integrated over each table step by 4-point Gauss-Legendre
+        # (error ~ step^8 of the length, far below the interpolation's).
+        sigma = (np.arange(BLEND_SAMPLES)[:, None] + _GAUSS_X) / BLEND_SAMPLES
+        angle = turn * sigma * sigma * (3.0 - 2.0 * sigma)
+        steps = np.stack([np.cos(angle) @ _GAUSS_W, np.sin(angle) @ _GAUSS_W], axis=-1) / BLEND_SAMPLES
+        unit = np.concatenate([[[0.0, 0.0]], np.cumsum(steps, axis=0)])
+        # Chord of the unit curve vs the chord the zone asks for: from vertex - z d_in to vertex + z d_out.
+        length = zone_mm * float(np.linalg.norm(d_in + d_out)) / float(np.linalg.norm(unit[-1]))
+        start = vertex_mm - zone_mm * d_in
+        table = start + length * (unit[:, :1] * d_in + unit[:, 1:] * across)
+        return Blend(tuple(start.tolist()), tuple(d_in.tolist()), tuple(across.tolist()), turn, length,
+                     tuple(map(tuple, table.tolist())))
+
+    @property
+    def min_radius_mm(self) -> float:
+        """The smallest radius of curvature (middle of the blend): length / (1.5 turn)."""
+        return self.length_mm / (1.5 * self.turn_rad)
+
+    def tangent_floats(self, u: float) -> tuple[float, float, float]:
+        a = self.turn_rad * u * u * (3.0 - 2.0 * u)
+        c, s = math.cos(a), math.sin(a)
+        (a0, a1, a2), (b0, b1, b2) = self.d_in, self.across
+        return c * a0 + s * b0, c * a1 + s * b1, c * a2 + s * b2
+
+    def position_floats_mm(self, u: float) -> tuple[float, float, float]:
+        x = min(max(u, 0.0), 1.0) * BLEND_SAMPLES
+        k = min(int(x), BLEND_SAMPLES - 1)
+        f = x - k
+        h = self.length_mm / BLEND_SAMPLES
+        # Cubic Hermite between samples k and k + 1 with the exact tangents (scaled by the step h).
+        f2, f3 = f * f, f * f * f
+        w0, w1 = 1.0 - 3.0 * f2 + 2.0 * f3, 3.0 * f2 - 2.0 * f3
+        v0, v1 = h * (f3 - 2.0 * f2 + f), h * (f3 - f2)
+        p, q = self.table_mm[k], self.table_mm[k + 1]
+        t, r = self.tangent_floats(k / BLEND_SAMPLES), self.tangent_floats((k + 1) / BLEND_SAMPLES)
+        return (w0 * p[0] + w1 * q[0] + v0 * t[0] + v1 * r[0],
+                w0 * p[1] + w1 * q[1] + v0 * t[1] + v1 * r[1],
+                w0 * p[2] + w1 * q[2] + v0 * t[2] + v1 * r[2])
+
+    def tangents(self, u: Array) -> Array:
+        a = (self.turn_rad * u * u * (3.0 - 2.0 * u))[..., None]
+        return np.cos(a) * np.array(self.d_in) + np.sin(a) * np.array(self.across)
+
+    def positions_mm(self, u: Array) -> Array:
+        x = np.clip(u, 0.0, 1.0) * BLEND_SAMPLES
+        k = np.minimum(x.astype(int), BLEND_SAMPLES - 1)
+        f = (x - k)[..., None]
+        h = self.length_mm / BLEND_SAMPLES
+        table = np.array(self.table_mm)
+        t, r = self.tangents(k / BLEND_SAMPLES), self.tangents((k + 1) / BLEND_SAMPLES)
+        return ((1.0 - 3.0 * f**2 + 2.0 * f**3) * table[k] + (3.0 * f**2 - 2.0 * f**3) * table[k + 1]
+                + h * (f**3 - 2.0 * f**2 + f) * t + h * (f**3 - f**2) * r)
+
+
 def _shown(v_mm: Array) -> str:
     return "[" + ", ".join(f"{x:g}" for x in v_mm) + "]"
 
 
-class Seam:
-    """Polyline carrier path through two or more teach points."""
+@dataclass(frozen=True)
+class Corner:
+    """A blended corner: teach point ``point``, the zone used, and where its blend lies on the seam."""
 
-    def __init__(self, points: Sequence[TeachPoint], prefix: str = "seam") -> None:
+    point: int                  # index of the teach point (the vertex)
+    zone_mm: float              # after clipping; the blend leaves the segments zone_mm from the vertex
+    turn_deg: float             # angle between the incoming and the outgoing direction
+    min_radius_mm: float        # the blend's smallest radius of curvature (its middle)
+    start_s_mm: float           # blend from here ...
+    end_s_mm: float             # ... to here (arc length of the blended path)
+
+
+class Seam:
+    """Carrier path through two or more teach points: segments, arcs and corner blends.
+
+    ``corner_zone_mm`` is the zone of every inner teach point whose
+    ``zone_mm`` is None; see the module docstring for the blend.
+    """
+
+    def __init__(self, points: Sequence[TeachPoint], prefix: str = "seam", corner_zone_mm: float = 0.0) -> None:
         if len(points) < 2:
             raise UserError(f"{prefix}.points: a seam needs at least 2 teach points, got {len(points)}")
         self.points = tuple(points)
-        self._pos = np.array([p.pos_mm for p in points], dtype=float)
-        self._rot = rpy_to_matrix(np.radians(np.array([p.rpy_deg for p in points], dtype=float)))
-        seg = np.diff(self._pos, axis=0)
-        seg_len = np.linalg.norm(seg, axis=1)
-        for i, length in enumerate(seg_len):
+        teach_pos = np.array([p.pos_mm for p in points], dtype=float)
+        teach_rot = rpy_to_matrix(np.radians(np.array([p.rpy_deg for p in points], dtype=float)))
+        chord = np.diff(teach_pos, axis=0)
+        chord_len = np.linalg.norm(chord, axis=1)
+        for i, length in enumerate(chord_len):
             if length < SEGMENT_MIN_MM:
                 raise UserError(f"{prefix}.points[{i + 1}]: coincides with the previous point "
                                 f"(segment {length:g} mm, minimum {SEGMENT_MIN_MM:g} mm)")
         if points[0].via_mm is not None:
             raise UserError(f"{prefix}.points[0].via_mm: the first point starts the seam; via_mm belongs to "
                             f"the point that ends an arc")
-        # None for a straight segment.
-        self._arcs = [None if p.via_mm is None else
-                      Arc.through(self._pos[i], np.array(p.via_mm, dtype=float), self._pos[i + 1],
+        teach_arcs = [None if p.via_mm is None else
+                      Arc.through(teach_pos[i], np.array(p.via_mm, dtype=float), teach_pos[i + 1],
                                   f"{prefix}.points[{i + 1}].via_mm")
                       for i, p in enumerate(points[1:])]
-        seg_len = np.array([length if arc is None else arc.length_mm for length, arc in zip(seg_len, self._arcs)])
+        teach_len = [length if arc is None else arc.length_mm for length, arc in zip(chord_len.tolist(), teach_arcs)]
+        chord_dir = chord / chord_len[:, None]
+        dir_in = [d if arc is None else np.array(arc.tangent_floats(1.0)) for d, arc in zip(chord_dir, teach_arcs)]
+        dir_out = [d if arc is None else np.array(arc.tangent_floats(0.0)) for d, arc in zip(chord_dir, teach_arcs)]
+        teach_rotvec = Rotation.from_matrix(np.einsum("nji,njk->nik", teach_rot[:-1], teach_rot[1:])).as_rotvec()
+
+        def taught_rotation(i: int, u: float) -> Array:      # the slerp of teach segment i at fraction u
+            return teach_rot[i] @ Rotation.from_rotvec(u * teach_rotvec[i]).as_matrix()
+
+        # Zone of each teach point after clipping (0: none); points where the carrier must stop.
+        zones = [0.0] * len(points)
+        turns = [0.0] * len(points)
+        stops = []
+        for k in range(1, len(points) - 1):
+            cos_turn = float(dir_in[k - 1] @ dir_out[k])
+            turn = math.atan2(float(np.linalg.norm(dir_out[k] - cos_turn * dir_in[k - 1])), cos_turn)
+            if turn < TANGENT_TOL_RAD:
+                continue                # collinear, or an arc continuing tangentially: no corner
+            zone = corner_zone_mm if points[k].zone_mm is None else points[k].zone_mm
+            if zone <= 0.0 or teach_arcs[k - 1] is not None or teach_arcs[k] is not None or turn > TURN_MAX_RAD:
+                stops.append(k)
+                continue
+            zones[k] = min(zone, ZONE_CLIP_FRACTION * teach_len[k - 1], ZONE_CLIP_FRACTION * teach_len[k])
+            turns[k] = turn
+        # The blended path as pieces: each teach segment keeps what its zones leave, a blend replaces
+        # the 2 zones around each blended vertex. Piece j runs from pos[j] to pos[j + 1].
+        pos, rot, arcs, lengths = [teach_pos[0]], [teach_rot[0]], [], []
+        corner_rows, stop_s = [], []
+        for i, length in enumerate(teach_len):
+            a, b = zones[i], zones[i + 1]
+            if a > 0.0:
+                blend = Blend.corner(teach_pos[i], dir_in[i - 1], dir_out[i], a)
+                start_s = sum(lengths)
+                pos.append(teach_pos[i] + a * dir_out[i])
+                rot.append(taught_rotation(i, a / length))
+                arcs.append(blend)
+                lengths.append(blend.length_mm)
+                corner_rows.append((i, a, math.degrees(turns[i]), blend.min_radius_mm, start_s, sum(lengths)))
+            if i in stops:
+                stop_s.append(sum(lengths))
+            if length - a - b > PIECE_MIN_MM:
+                pos.append(teach_pos[i + 1] - b * dir_in[i])
+                rot.append(taught_rotation(i, 1.0 - b / length))
+                arcs.append(teach_arcs[i])
+                lengths.append(length - a - b)
+        self.corners = tuple(Corner(*row) for row in corner_rows)
+        self.stops_mm = tuple(stop_s)
+        self._pos = np.array(pos)
+        self._rot = np.array(rot)
+        self._arcs = arcs           # per piece: an Arc, a Blend, or None for a straight piece
+        seg = np.diff(self._pos, axis=0)
         self._seg_dir = seg / np.linalg.norm(seg, axis=1)[:, None]       # chords; an arc's tangent varies
-        self._cum_mm = np.concatenate([[0.0], np.cumsum(seg_len)])
+        self._cum_mm = np.concatenate([[0.0], np.cumsum(lengths)])
         self._cum_list = self._cum_mm.tolist()
         # The same numbers as plain floats for the per-tick path, which calls no numpy: on a handful of
         # numbers a numpy call costs more than the arithmetic (docs/run_speed.md).
         self._pos_rows = [tuple(p) for p in self._pos.tolist()]
         self._dir_rows = [tuple(d) for d in self._seg_dir.tolist()]
         self._rot_rows = [tuple(map(tuple, r)) for r in self._rot.tolist()]
-        # Relative rotation of each segment as a rotation vector (axis*angle,
-        # in the frame of the segment's first point) for the slerp.
+        # Relative rotation of each piece as a rotation vector (axis*angle,
+        # in the frame of the piece's first point) for the slerp.
         rel = np.einsum("nji,njk->nik", self._rot[:-1], self._rot[1:])
         self._seg_rotvec = Rotation.from_matrix(rel).as_rotvec()
-        # Segments whose two teach orientations are equal: rotation() is the constant matrix.
+        # Pieces whose two end orientations are equal: rotation() is the constant matrix.
         self._seg_turns = [bool(np.any(w)) for w in self._seg_rotvec]
-        # (rotation, groove frame) rows of each segment that does not turn: constant along it.
+        # (rotation, groove frame) rows of each straight piece that does not turn: constant along it.
         self._straight_rows = [None if turns or arc is not None else (rot, self._groove_rows(self._dir_rows[i], rot))
                                for i, (rot, turns, arc) in enumerate(zip(self._rot_rows, self._seg_turns,
                                                                          self._arcs))]
@@ -180,7 +356,7 @@ class Seam:
 
     @property
     def vertex_s_mm(self) -> Array:
-        """Arc length of every teach point."""
+        """Arc length of every piece boundary: the teach points, or the ends of the blend that replaces one."""
         return self._cum_mm.copy()
 
     def _locate(self, s_mm: float) -> tuple[int, float]:
@@ -212,16 +388,16 @@ class Seam:
         """Vectorised :meth:`position_mm` for an array of arc lengths, (..., 3)."""
         s = np.clip(np.asarray(s_mm, dtype=float), 0.0, self.length_mm)
         out = np.stack([np.interp(s, self._cum_mm, self._pos[:, k]) for k in range(3)], axis=-1)
-        return self._on_arcs(s, out, Arc.positions_mm)
+        return self._on_arcs(s, out, "positions_mm")
 
-    def _on_arcs(self, s: Array, out: Array, of_arc) -> Array:
-        """``out`` with the rows of ``s`` on arc segments replaced by ``of_arc(arc, fraction)``."""
+    def _on_arcs(self, s: Array, out: Array, method: str) -> Array:
+        """``out`` with the rows of ``s`` on curved pieces (arcs, blends) replaced by the piece's ``method(fraction)``."""
         flat_s, flat = s.reshape(-1), out.reshape(-1, 3)
         for i, arc in enumerate(self._arcs):
             if arc is not None:
                 start, end = self._cum_list[i], self._cum_list[i + 1]
                 on = (flat_s >= start) & ((flat_s < end) | (i == len(self._arcs) - 1))
-                flat[on] = of_arc(arc, (flat_s[on] - start) / (end - start))
+                flat[on] = getattr(arc, method)((flat_s[on] - start) / (end - start))
         return flat.reshape(out.shape)
 
     def tangent(self, s_mm: float) -> Array:
@@ -253,7 +429,7 @@ class Seam:
         """Vectorised :meth:`tangent`, (..., 3)."""
         s = np.clip(np.asarray(s_mm, dtype=float), 0.0, self.length_mm)
         i = np.clip(np.searchsorted(self._cum_mm, s, side="right") - 1, 0, len(self._seg_dir) - 1)
-        return self._on_arcs(s, self._seg_dir[i], Arc.tangents)
+        return self._on_arcs(s, self._seg_dir[i], "tangents")
 
     def groove_frames(self, s_mm: ArrayLike) -> Array:
         """Vectorised :meth:`groove_frame`, (..., 3, 3)."""

@@ -135,10 +135,12 @@ def main(args: argparse.Namespace) -> int:
         say(f"pre-flight passed in {time.monotonic() - preflight_started_s:.1f} s: {plan.weld_ticks} ticks of "
             f"passes, peak joint speed {100 * plan.peak_velocity_ratio:.0f} % and acceleration "
             f"{100 * plan.peak_accel_ratio:.0f} % of the limits")
-    if not args.quiet:
         for skipped in plan.skipped_stitches:
-            print(f"weldemu run: note: {skipped['seam']}: the {skipped['length_mm']:g} mm from {skipped['start_mm']:g} mm "
-                  f"to the seam end are not welded ({skipped['reason']})", file=sys.stderr)
+            say(f"note: {skipped['seam']}: the {skipped['length_mm']:g} mm from {skipped['start_mm']:g} mm "
+                f"to the seam end are not welded ({skipped['reason']})")
+        for slow in plan.corner_slowdowns:
+            say(f"note: {slow['seam']}: the corner at {slow['at_mm']:g} mm is welded at "
+                f"{slow['speed_mm_s']:g} mm/s, below the travel speed, for the joints' limits")
     tick_s = program.motion.tick_s
     feedback_timeout_s, heartbeat_timeout_s = timeouts_s(args)
     cell = Cell(args, no_nodes=args.no_nodes, inject=args.inject, log_path=args.log,
@@ -171,6 +173,7 @@ def main(args: argparse.Namespace) -> int:
         cell.close()
     report = ctrl.report()
     report["skipped_stitches"] = plan.skipped_stitches
+    report["corner_slowdowns"] = plan.corner_slowdowns
     report["warnings"] = warnings
     if report["log_error"] is None:
         report["log_error"] = cell.log_error
