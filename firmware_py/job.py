@@ -19,6 +19,7 @@ from firmware_py.pattern.stitch import ArcFeedback, StitchCommand, StitchSequenc
 from firmware_py.pattern.weave import WeaveGenerator
 from firmware_py.program import PassSettings, Program
 from firmware_py.torch import TorchPath
+from firmware_py.weave_limits import WeaveLimits, cell_robot, derive_limits, with_limits
 
 # Speed (docs/run_speed.md): the per-tick code compares module-level names, never an enum member
 # looked up on its class (the enum metaclass's attribute hook slows every lookup on the class).
@@ -39,6 +40,7 @@ class PassJob:
     interpass_wait_s: float
     skipped_stitch: StitchSpan | None = None     # the remainder at the seam end left unwelded (the layout's)
     skipped_reason: str = ""
+    weave_limits: WeaveLimits | None = None     # what the arm allows the weave here (None: no weave)
 
     @property
     def label(self) -> str:
@@ -98,12 +100,19 @@ class PassRuntime:
 def plan_passes(program: Program) -> tuple[PassJob, ...]:
     """Every pass of the program in execution order."""
     jobs: list[PassJob] = []
+    robot = None
     for seam_index, seam_spec in enumerate(program.seams):
         seam = seam_spec.geometry()
         layout = seam_spec.stitch.layout(seam.length_mm, f"seam[{seam_index}].stitch")
         wait_s = seam_spec.multipass.interpass_wait_s if seam_spec.multipass else 0.0
         for settings in program.passes(seam_index):
+            limits = None
+            if settings.weave.enabled:      # the weave's limits from the arm at this bead's poses
+                robot = robot or cell_robot(program)
+                limits = derive_limits(robot, seam, settings.bead, program.robot.home_rad(),
+                                       settings.travel_speed_mm_s, program.motion.accel_mm_s2)
+                settings = replace(settings, weave=with_limits(settings.weave, limits))
             jobs.append(PassJob(len(jobs) + 1, seam_index, seam_spec.name, seam, settings, layout.spans,
                                 seam_spec.stitch.weave_phase_continuous, wait_s, layout.skipped,
-                                layout.skipped_reason))
+                                layout.skipped_reason, limits))
     return tuple(jobs)

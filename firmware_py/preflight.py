@@ -24,11 +24,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from canbus.errors import UserError
-from canbus.nodes.servo import ServoLimits
 from firmware_py.job import PassJob, PassRuntime, plan_passes
 from firmware_py.kinematics import DHRobot, UnreachablePoseError
 from firmware_py.pattern.stitch import ArcFeedback, ArcMode, StitchState
 from firmware_py.program import MAX_PASS_TICKS, Program
+from firmware_py.weave_limits import cell_robot, check_fits
 
 Array = NDArray[np.float64]
 
@@ -97,8 +97,7 @@ class NominalPowerSource:
 
 def home_position(program: Program, robot: DHRobot) -> Array:
     """The program's home (``robot.home_deg``) or the all-zero joint vector."""
-    home = program.robot.home_deg
-    q = np.radians(home) if home is not None else np.zeros(6)
+    q = program.robot.home_rad()
     low, high = robot.limits[:, 0], robot.limits[:, 1]
     bad = np.flatnonzero((q < low) | (q > high))
     if bad.size:
@@ -182,12 +181,6 @@ def check_rates(job: PassJob, q: Array, s_mm: Array, robot: DHRobot, tick_s: flo
     return peaks[0], peaks[1]
 
 
-def cell_robot(program: Program, drive: ServoLimits = ServoLimits()) -> DHRobot:
-    """The program's arm with its joint ratings capped by the drives' limits: what pre-flight checks
-    and the joint moves are planned against, so no drive faults on a motion pre-flight passed."""
-    return program.robot.build().with_rates_capped(drive.velocity_max_rad_s, drive.acceleration_max_rad_s2)
-
-
 def preflight(program: Program) -> FlightPlan:
     """Dry-run and check the whole program; raises :class:`PreflightError` (a ``UserError``)."""
     robot = cell_robot(program)
@@ -197,6 +190,9 @@ def preflight(program: Program) -> FlightPlan:
     q_ref = q_home
     peak_v = peak_a = 0.0
     for job in plan_passes(program):
+        if job.weave_limits is not None:        # what no time scaling fixes: a key and a value that work
+            check_fits(job.settings.weave, job.weave_limits, tick_s, job.settings.travel_speed_mm_s,
+                       "weave", f"seam[{job.seam_index}]")
         poses, s_mm = dry_run(program, job)
         q = solve_pass(job, poses, s_mm, robot, q_ref)
         v, a = check_rates(job, q, s_mm, robot, tick_s)

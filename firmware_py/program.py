@@ -132,6 +132,10 @@ class RobotSpec:
 
         return pose_mm_deg(self.tcp_mm, self.tcp_rpy_deg)
 
+    def home_rad(self) -> np.ndarray:
+        """The home joint vector (6,) rad: ``home_deg``, or all zero."""
+        return np.radians(self.home_deg) if self.home_deg is not None else np.zeros(6)
+
     def build(self):
         """The :class:`firmware_py.kinematics.DHRobot` with this tool (imported lazily)."""
         from firmware_py.kinematics import DHRobot, builtin_robot

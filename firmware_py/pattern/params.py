@@ -38,7 +38,6 @@ L_ANGLE_MIN_DEG = 10.0           # the L legs' included angle: nearer 0 or 180 d
 ANGLE_MAX_DEG = 90.0             # Yaskawa travel angle +-90 deg; tilt likewise
 ACCEL_MAX_MM_S2 = 50_000.0       # ~5 g: above any arc-welding wrist rating
 ACCEL_MIN_MM_S2 = 100.0          # 0.01 g, as the carrier's minimum
-ACCEL_DEFAULT_MM_S2 = 10_000.0   # ~1 g: sine 5 Hz up to 10 mm amplitude
 POINTS_MAX = 32                  # fixed-size table on the target
 SAMPLES_PER_CYCLE_MIN = 20       # below this the tick sampling distorts the shape
 
@@ -78,7 +77,7 @@ class WeaveParams:
     tilt_deg: float = 0.0
     travel_angle_deg: float = 0.0
     bias_mm: float = 0.0
-    max_lateral_accel_mm_s2: float = ACCEL_DEFAULT_MM_S2
+    max_lateral_accel_mm_s2: float | None = None     # None: derived from the arm (firmware_py.weave_limits)
     l_wall_mm: float | None = None
     l_floor_mm: float | None = None
     l_angle_deg: float = 90.0
@@ -111,6 +110,12 @@ class WeaveParams:
     @property
     def floor_leg_mm(self) -> float:
         return self.amplitude_mm if self.l_floor_mm is None else self.l_floor_mm
+
+    @property
+    def accel_limit_mm_s2(self) -> float:
+        """The lateral acceleration the shape is smoothed for: the program's or the arm's
+        (``firmware_py.weave_limits.with_limits``); unresolved, the loosest (loading, before the arm)."""
+        return ACCEL_MAX_MM_S2 if self.max_lateral_accel_mm_s2 is None else self.max_lateral_accel_mm_s2
 
     def nominal_frequency_hz(self, travel_speed_mm_s: float) -> float:
         """Cycle rate of the phase: f, or v / pitch in distance mode."""
@@ -191,8 +196,9 @@ class WeaveParams:
         in_range(p, "tilt_deg", self.tilt_deg, -ANGLE_MAX_DEG, ANGLE_MAX_DEG)
         in_range(p, "travel_angle_deg", self.travel_angle_deg, -ANGLE_MAX_DEG, ANGLE_MAX_DEG)
         in_range(p, "bias_mm", self.bias_mm, -OFFSET_MAX_MM, OFFSET_MAX_MM)
-        in_range(p, "max_lateral_accel_mm_s2", self.max_lateral_accel_mm_s2, 0.0, ACCEL_MAX_MM_S2, lo_open=True)
-        at_least(f"{p}.max_lateral_accel_mm_s2", self.max_lateral_accel_mm_s2, ACCEL_MIN_MM_S2, "mm/s^2", "0.01 g")
+        if self.max_lateral_accel_mm_s2 is not None:
+            in_range(p, "max_lateral_accel_mm_s2", self.max_lateral_accel_mm_s2, 0.0, ACCEL_MAX_MM_S2, lo_open=True)
+            at_least(f"{p}.max_lateral_accel_mm_s2", self.max_lateral_accel_mm_s2, ACCEL_MIN_MM_S2, "mm/s^2", "0.01 g")
         if self.pattern == "l_type":
             self._validate_l_type(p)
         if self.pattern == "custom":

@@ -36,7 +36,7 @@ def check_executable(params: WeaveParams, tick_s: float, travel_speed_mm_s: floa
     omega = 2.0 * math.pi * params.nominal_frequency_hz(travel_speed_mm_s)
     shape = build_shape(params, MathTrig(), omega, tick_s, prefix)
     peak = shape.peak_accel_mm_s2(omega)
-    limit = params.max_lateral_accel_mm_s2
+    limit = params.accel_limit_mm_s2
     if peak > limit * (1.0 + ACCEL_TOLERANCE):
         ratio = math.sqrt(limit / peak)
         if params.distance_mode:
@@ -120,7 +120,7 @@ def preview(params: WeaveParams, start_mm: ArrayLike, end_mm: ArrayLike, tool_z:
     accel = np.diff(offset, n=2, axis=0) / (tick_s * tick_s)
     peak_v = float(np.max(np.linalg.norm(velocity, axis=1))) if len(velocity) else 0.0
     peak_a = float(np.max(np.linalg.norm(accel, axis=1))) if len(accel) else 0.0
-    limit = params.max_lateral_accel_mm_s2
+    limit = params.accel_limit_mm_s2
     # Second differences of the sampled path also see the trig backend's error
     # (up to 4 * |offset| * error / dt^2: a few % of the limit with the table).
     trig_noise = 4.0 * float(np.max(np.linalg.norm(offset, axis=1))) * gen.trig.error_bound / tick_s ** 2

@@ -54,6 +54,8 @@ class Shape(Protocol):
 
     def peak_accel_mm_s2(self, omega_rad_s: float) -> float: ...
 
+    def peak_speed_mm_s(self, omega_rad_s: float) -> float: ...
+
 
 class _Analytic:
     """Shapes given by a formula of the phase."""
@@ -72,6 +74,9 @@ class SineShape(_Analytic):
     def peak_accel_mm_s2(self, omega_rad_s: float) -> float:
         return self._a * omega_rad_s ** 2
 
+    def peak_speed_mm_s(self, omega_rad_s: float) -> float:
+        return self._a * omega_rad_s
+
 
 class CircularShape(_Analytic):
     dwell_points: tuple[DwellPoint, ...] = ()
@@ -84,6 +89,9 @@ class CircularShape(_Analytic):
 
     def peak_accel_mm_s2(self, omega_rad_s: float) -> float:
         return self._r * omega_rad_s ** 2
+
+    def peak_speed_mm_s(self, omega_rad_s: float) -> float:
+        return self._r * omega_rad_s
 
 
 class Figure8Shape(_Analytic):
@@ -104,6 +112,10 @@ class Figure8Shape(_Analytic):
             phi = k * HALF_PI / 899
             best = max(best, math.hypot(self._a * math.sin(phi), 2.0 * self._al * math.sin(2.0 * phi)))
         return best * omega_rad_s ** 2
+
+    def peak_speed_mm_s(self, omega_rad_s: float) -> float:
+        # |d/dphi (A sin, A_long sin 2phi / 2)| = sqrt(A^2 cos^2 + A_long^2 cos^2 2phi): largest at phi = 0.
+        return math.hypot(self._a, self._al) * omega_rad_s
 
 
 @dataclass(frozen=True)
@@ -139,6 +151,10 @@ class PiecewiseShape:
         return max(peak_accel_mm_s2(math.dist(p.p0, p.p1), p.length_rad / omega_rad_s, p.beta)
                    for p in self.pieces)
 
+    def peak_speed_mm_s(self, omega_rad_s: float) -> float:
+        # The cruise speed of a rest-to-rest move: D / (tau (1 - beta)).
+        return max(math.dist(p.p0, p.p1) * omega_rad_s / (p.length_rad * (1.0 - p.beta)) for p in self.pieces)
+
 
 class _PieceBuilder:
     """Lays out pieces one after the other, choosing each blend for the limit."""
@@ -173,7 +189,7 @@ def build_shape(params: WeaveParams, trig: Trig, omega_rad_s: float, tick_s: flo
     p = params
     rate_field = "pitch_mm" if p.distance_mode else "frequency_hz"
     rate_value = p.pitch_mm if p.distance_mode else p.frequency_hz
-    builder = _PieceBuilder(omega_rad_s, p.max_lateral_accel_mm_s2, rate_field, float(rate_value or 0.0), prefix)
+    builder = _PieceBuilder(omega_rad_s, p.accel_limit_mm_s2, rate_field, float(rate_value or 0.0), prefix)
     a = p.amplitude_mm
     left, right, zero = (a, 0.0, 0.0), (-a, 0.0, 0.0), (0.0, 0.0, 0.0)
 
