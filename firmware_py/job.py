@@ -65,8 +65,6 @@ class PassRuntime:
         self.job = job
         self.sequencer = sequencer
         self.torch = torch
-        self._tick_s = tick_s
-        self._speed_mm_s = 0.0
         motion = sequencer.motion
         self._feed = 1.0
         self._feed_step = motion.accel_mm_s2 * tick_s / motion.travel_speed_mm_s
@@ -82,14 +80,15 @@ class PassRuntime:
         weave's own robot-stop holds (0: feed hold).
         """
         welding = self.sequencer.state is _WELD
-        share = self.torch.weave_step(welding, self._speed_mm_s * self._tick_s * self._feed)
-        # The carrier's feed follows holds (robot-stop dwell, feed hold) at the
-        # motion acceleration, never in one tick: a step from travel speed to 0
-        # would be an acceleration of v/dt (7 m/s^2 at 7 mm/s), beyond the joints.
-        target = share * feed_scale
-        self._feed = min(max(target, self._feed - self._feed_step), self._feed + self._feed_step)
+        motion = self.sequencer.motion
+        # The carrier's feed follows holds (robot-stop dwell, feed hold) at the motion acceleration,
+        # never in one tick: a step from travel speed to 0 would be an acceleration of v/dt (7 m/s^2
+        # at 7 mm/s), beyond the joints. A robot-stop dwell is anticipated, so the carrier is at rest
+        # when the dwell begins rather than creeping into it.
+        stop = self.torch.weave.robot_stop_feed(motion.travel_speed_mm_s, motion.accel_mm_s2) if welding else 1.0
+        self._feed = min(max(feed_scale, self._feed - self._feed_step), self._feed + self._feed_step, stop)
         cmd = self.sequencer.step(feedback, feed_scale=self._feed)
-        self._speed_mm_s = abs(cmd.speed_mm_s)
+        self.torch.weave_step(welding, cmd.s_mm)
         return cmd, self.torch.pose(cmd)
 
     @property

@@ -3,12 +3,13 @@
 One :class:`TorchPath` per run along a seam (one bead of a multi-pass weld,
 or the single pass). Each tick the cell sequencer
 
-1. calls :meth:`weave_step` with whether the stitch sequencer is in WELD
-   and the distance its carrier intends to travel. This runs *before* the
-   stitch sequencer moves the carrier so that a ``robot_stop`` dwell holds
-   the carrier in the same tick: the returned share scales its step;
-2. steps the stitch sequencer with that share and passes the command to
-   :meth:`pose`, which returns ``T_base_tcp`` in metres for the IK.
+1. steps the stitch sequencer, its carrier feed limited by
+   ``weave.robot_stop_feed`` (a ``robot_stop`` dwell: the carrier
+   decelerates ahead of the dwell point and stands still through it);
+2. calls :meth:`weave_step` with whether the stitch sequencer was in WELD
+   and where its carrier now is (the phase of distance mode advances with
+   that travel), and passes the command to :meth:`pose`, which returns
+   ``T_base_tcp`` in metres for the IK.
 
 Weave envelope (a decision the seed leaves open; docs/controller.md): the
 weave offset is multiplied by an envelope that rises from 0 to 1 over
@@ -48,23 +49,24 @@ class TorchPath:
         self._ramp = 0.0                       # envelope progress u in [0, 1]
         self._offset_mm = _NO_OFFSET_MM          # weave offset (mm, base frame) of this tick
 
-    def weave_step(self, welding: bool, ds_mm: float) -> float:
-        """Advance the weave for a tick whose carrier would travel ``ds_mm``; returns the share allowed."""
+    def weave_step(self, welding: bool, s_mm: float) -> None:
+        """Advance the weave for a tick whose carrier has moved to ``s_mm``: in distance mode the phase
+        advances with the carrier's travel of the tick."""
         if welding:
             self._ramp = min(1.0, self._ramp + self._ramp_step)
         elif self._ramp > 0.0:
             self._ramp = max(0.0, self._ramp - self._ramp_step)
         else:
             self._offset_mm = _NO_OFFSET_MM
-            return 1.0
+            return
         if not self.weave.weaving:     # a zero offset: no seam frame, no generator step
             self.weave.apply_pending()
             self._offset_mm = _NO_OFFSET_MM
-            return 1.0
-        out = self.weave.step(self.seam.tangent(self._s_mm), self.seam.rotation(self._s_mm)[:, 2], abs(ds_mm))
+            return
+        out = self.weave.step(self.seam.tangent(self._s_mm), self.seam.rotation(self._s_mm)[:, 2],
+                              abs(s_mm - self._s_mm))
         u = self._ramp
         self._offset_mm = (out.offset_mm * (u * u * (3.0 - 2.0 * u))).tolist()
-        return out.travel_scale if welding else 1.0
 
     def pose(self, cmd: StitchCommand) -> list[list[float]]:
         """T_base_tcp (4 rows of 4 floats, metres) for this tick's stitch command."""

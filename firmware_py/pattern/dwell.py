@@ -81,6 +81,10 @@ class PhaseDwellMachine:
         """Replace the dwell points (new parameters); zero-tick points are dropped."""
         self._points = tuple(p for p in points if p.ticks > 0)
 
+    def phase_to_next_point_rad(self) -> float:
+        """Phase still to advance before the next dwell point is reached (inf without points)."""
+        return min(((p.phase_rad - self.phase_rad) % TWO_PI or TWO_PI for p in self._points), default=math.inf)
+
     def step(self, advance_rad: float) -> bool:
         """One tick with the phase advance of a moving tick. True when the phase wrapped."""
         if self._remaining > 0:

@@ -183,6 +183,30 @@ class WeaveGenerator:
         out.phase_rad, out.cycles = machine.phase_rad, machine.cycles
         return out
 
+    def robot_stop_feed(self, travel_speed_mm_s: float, accel_mm_s2: float) -> float:
+        """The largest carrier feed (share of ``travel_speed_mm_s``) for the next tick that still brings
+        the carrier to rest, decelerating at ``accel_mm_s2``, when the phase reaches the next robot-stop
+        dwell point, and 0 in the dwell (its departure tick too, which applies the advance beyond the
+        point kept on arrival): the carrier stands still for the whole dwell (seed 4.2).
+        1 without robot-stop dwells. Time mode: the point is reached in t = dphi / omega, so feed <=
+        a (t - dt) / v (0 on the tick of arrival); distance mode: it lies d = dphi / (2 pi / pitch)
+        ahead, and a speed of x steps of a dt, slowing by one step a tick, stops within d when
+        x (x + 1) / 2 * a dt^2 <= d (about sqrt(2 a d)): either way the speed falls by exactly a dt a
+        tick and the carrier is at rest on the point (within a dt^2 / 8)."""
+        cfg, machine = self._cfg, self._machine
+        if not cfg.robot_stop or cfg.shape is None:
+            return 1.0
+        if machine.state is not WeaveState.MOVE:    # held, or leaving with the rest kept on arrival
+            return 0.0
+        phase_rad = machine.phase_to_next_point_rad()
+        if cfg.phase_per_mm_rad > 0.0:       # whole-tick steps of a*dt down to rest: x (x + 1) / 2 steps fill d
+            step_mm_s = accel_mm_s2 * self.tick_s
+            steps = math.sqrt(0.25 + 2.0 * phase_rad / cfg.phase_per_mm_rad / (step_mm_s * self.tick_s)) - 0.5
+            speed_mm_s = step_mm_s * steps
+        else:
+            speed_mm_s = accel_mm_s2 * (phase_rad / cfg.phase_per_tick_rad - 1.0) * self.tick_s
+        return min(1.0, max(0.0, speed_mm_s / travel_speed_mm_s))
+
     def peek(self, tangent: ArrayLike, tool_z: ArrayLike) -> NDArray[np.float64]:
         """Offset (mm, base frame) at the current phase, without advancing.
 
