@@ -191,8 +191,11 @@ def preflight(program: Program) -> FlightPlan:
     peak_v = peak_a = 0.0
     for job in plan_passes(program):
         if job.weave_limits is not None:        # what no time scaling fixes: a key and a value that work
-            check_fits(job.settings.weave, job.weave_limits, tick_s, job.settings.travel_speed_mm_s,
-                       "weave", f"seam[{job.seam_index}]")
+            try:
+                check_fits(job.settings.weave, job.weave_limits, tick_s, job.settings.travel_speed_mm_s,
+                           "weave", f"seam[{job.seam_index}]")
+            except UserError as exc:
+                raise PreflightError(str(exc)) from None
         poses, s_mm = dry_run(program, job)
         q = solve_pass(job, poses, s_mm, robot, q_ref)
         v, a = check_rates(job, q, s_mm, robot, tick_s)

@@ -14,12 +14,12 @@ A_M = (0.120, 0.270, 0.205, 0.0, 0.0, 0.0)
 ALPHA_RAD = (-np.pi / 2, 0.0, -np.pi / 2, -np.pi / 2, np.pi / 2, 0.0)
 
 
-def tcp_mm(q_rad: np.ndarray) -> np.ndarray:
-    """(N, 3) TCP (= flange, no tool) positions in mm for (N, 6) joint angles: the six DH link transforms."""
+def poses(q_rad: np.ndarray) -> np.ndarray:
+    """(N, 4, 4) TCP (= flange, no tool) poses, metres, for (N, 6) joint angles: the six DH link transforms."""
     q = np.atleast_2d(np.asarray(q_rad, dtype=float))
     theta = q.copy()
     theta[:, 1] = np.pi / 2 - q[:, 1]
-    out = np.empty((len(q), 3))
+    out = np.empty((len(q), 4, 4))
     for row, th in enumerate(theta):
         t = np.eye(4)
         for i in range(6):
@@ -29,5 +29,10 @@ def tcp_mm(q_rad: np.ndarray) -> np.ndarray:
                               [st, ct * ca, -ct * sa, A_M[i] * st],
                               [0.0, sa, ca, D_M[i]],
                               [0.0, 0.0, 0.0, 1.0]])
-        out[row] = t[:3, 3] * 1000.0
+        out[row] = t
     return out
+
+
+def tcp_mm(q_rad: np.ndarray) -> np.ndarray:
+    """(N, 3) TCP (= flange, no tool) positions in mm for (N, 6) joint angles."""
+    return poses(q_rad)[:, :3, 3] * 1000.0

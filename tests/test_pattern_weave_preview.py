@@ -55,7 +55,7 @@ def test_circular_start_step_is_reported():
     (dict(pattern="sine", amplitude_mm=25.0, frequency_hz=1.0), SPEED, r"^weave\.amplitude_mm: must be in \(0, 20\], got 25$"),
     (dict(pattern="sine", amplitude_mm=2.0, frequency_hz=7.0), SPEED, r"^weave\.frequency_hz: must be in \(0, 5\], got 7$"),
     # Sine 20 mm at 5 Hz needs A (2 pi f)^2 = 19739 mm/s^2; the limit 10000 allows f <= 3.56 Hz.
-    (dict(pattern="sine", amplitude_mm=20.0, frequency_hz=5.0), SPEED,
+    (dict(pattern="sine", amplitude_mm=20.0, frequency_hz=5.0, max_lateral_accel_mm_s2=10000.0), SPEED,
      r"^weave\.frequency_hz: 5 needs a peak lateral acceleration of 19739 mm/s\^2 > max_lateral_accel_mm_s2 = 10000; "
      r"maximum frequency_hz here 3\.56$"),
     # Distance mode: 20 mm sine, pitch 2 mm at 7 mm/s is 3.5 Hz: 9672 mm/s^2 > 5000; minimum pitch 2 * sqrt(9672/5000).
