@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import re
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -17,10 +18,14 @@ import pytest
 import dh_fk
 from canbus.errors import UserError
 from firmware_py.job import plan_passes
-from firmware_py.preflight import preflight
+from firmware_py.pattern.dwell import WeaveState
+from firmware_py.pattern.params import WeaveParams
+from firmware_py.pattern.stitch import ArcMode
+from firmware_py.preflight import NominalPowerSource, preflight
 from firmware_py.program import parse_program
 from firmware_py.weave_limits import MARGIN
 from run_log import Run, run_program
+from weldemu.inspect.compare import expected_period_s, expected_speed_mm_s
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 S45 = math.sqrt(0.5)
@@ -173,7 +178,46 @@ def test_robot_stop_dwell_holds_the_carrier_and_distance_mode_keeps_the_pitch(tm
             a = None
     assert len(long_runs) >= 10
     for a, b in long_runs:
-        assert b - a == pytest.approx(50, abs=2)                          # 50 ticks of 1 ms
-        assert abs(tcp[b, 1] - tcp[a, 1]) < 2e-3                          # no creep along travel
+        # 50 dwell ticks, the departure tick, and the two carrier ticks either side that move less than
+        # 2 um (the carrier slows and restarts in steps of a dt^2 = 1 um a tick at 1000 mm/s^2). A carrier
+        # still slowing inside the dwell (it crept 21 um, in 7 ticks) shortens this run to ~46 ticks.
+        assert b - a == pytest.approx(53, abs=1)
+        assert abs(tcp[b - 3, 1] - tcp[a + 3, 1]) < 2e-3
     left = [tcp[a, 1] for a, b in long_runs if tcp[a, 0] < 450.0]     # +W = -x
     assert np.diff(left) == pytest.approx(np.full(len(left) - 1, 4.0), abs=5e-3)
+
+
+def test_time_mode_robot_stop_holds_the_carrier_through_every_dwell_and_keeps_the_period():
+    # Trapezoid 3 mm at 1 Hz, 0.15 s robot_stop plateaus: the phase runs on time, so the period is
+    # 1/f + both dwells = 1.3 s exactly; the carrier stands still (to the float) on every plateau tick.
+    weave = ('pattern = "trapezoid"\namplitude_mm = 3.0\nfrequency_hz = 1.0\ndwell_left_s = 0.15\n'
+             'dwell_right_s = 0.15\ndwell_mode = "robot_stop"\n')
+    program = parse_program(program_text(weave, length_mm=20.0))
+    runtime = plan_passes(program)[0].runtime(program)
+    source = NominalPowerSource(program.motion.tick_s)
+    s_mm, held, wraps, mode = [], [], [], ArcMode.OFF
+    while not runtime.finished:
+        cmd, _ = runtime.step(source.feedback(mode))
+        mode = cmd.mode
+        out = runtime.torch.weave.out
+        s_mm.append(cmd.s_mm)
+        held.append(out.state is not WeaveState.MOVE and cmd.mode is ArcMode.ARC_ON)
+        wraps.append(out.cycles)
+    s_mm, held = np.array(s_mm), np.array(held)
+    moved_mm = np.abs(np.diff(s_mm))[held[1:]]
+    assert held.sum() >= 4 * 150 and moved_mm.max() == 0.0
+    starts = np.flatnonzero(np.diff(wraps)) + 1
+    assert np.diff(starts) == pytest.approx(np.full(len(starts) - 1, 1300), abs=1)
+
+
+def test_inspect_expects_the_carrier_stop_and_restart_of_robot_stop_dwells():
+    # Distance mode, pitch 4 mm at 7 mm/s, two 50 ms robot_stop dwells, carrier 1000 mm/s^2: each dwell
+    # also costs v/a = 7 ms of travel time (docs/pattern.md), and the phase follows the carrier.
+    weave = WeaveParams(pattern="triangle", amplitude_mm=2.5, pitch_mm=4.0, dwell_left_s=0.05,
+                        dwell_right_s=0.05, dwell_mode="robot_stop")
+    period_s = 4.0 / 7.0 + 0.1 + 2 * 0.007
+    assert expected_period_s(weave, 7.0, 0.001, 1000.0) == pytest.approx(period_s)
+    assert expected_speed_mm_s(weave, 7.0, 0.001, 1000.0) == pytest.approx(4.0 / period_s)
+    timed = replace(weave, pitch_mm=None, frequency_hz=1.0)        # time mode: the period is the phase's
+    assert expected_period_s(timed, 7.0, 0.001, 1000.0) == pytest.approx(1.1)
+    assert expected_speed_mm_s(timed, 7.0, 0.001, 1000.0) == pytest.approx(7.0 * (1.1 - 0.1 - 0.014) / 1.1)

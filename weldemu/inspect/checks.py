@@ -140,7 +140,7 @@ def program_checks(ins: Inspection) -> list[Check]:
         if pm.job is None:
             continue
         checks += _stitch_checks(ins, pm, pm.job, found.stitches)
-        for row in compare_pass(pm.job, pm.figures, tick_s):
+        for row in compare_pass(pm.job, pm.figures, ins.program.motion):
             if row.expected is None:
                 continue
             name, tolerance = FIGURE_TOLERANCES[row.quantity]

@@ -13,7 +13,11 @@ Expectations from the program (docs/pattern.md conventions):
   dwell on the wall's side; custom: the ``stay_s`` of the point at that
   extreme (not compared when two points share it: a plateau).
 - Travel speed: the pass's ``travel_speed_mm_s``; with ``robot_stop`` dwells
-  the carrier stands during them, so the mean is v·(period − dwells)/period.
+  the carrier stands during them and stops and restarts at the motion
+  acceleration a around each (≈ v/a of travel time lost per dwell,
+  docs/pattern.md), so the mean is v·(period − Σ(dwell + v/a))/period; in
+  distance mode the period grows by the same v/a per dwell (the phase
+  follows the carrier).
 - Centre in the groove frame: (bead y + weave bias, bead z), plus for the
   polygonal weaves whose extremes are vertices (custom, L-type with legs
   from the tool) the mid-range of the vertices: W to y, −N to z (N points
@@ -28,6 +32,7 @@ from dataclasses import dataclass
 
 from firmware_py.job import PassJob
 from firmware_py.pattern.params import WeaveParams
+from firmware_py.pattern.stitch import MotionSettings
 from weldemu.inspect.path import WeaveFigures
 
 AMPLITUDE_PATTERNS = ("sine", "triangle", "trapezoid", "circular", "figure8")
@@ -116,33 +121,47 @@ def _dwell_total_s(weave: WeaveParams, tick_s: float) -> float:
             + 2.0 * _ticks_s(weave.dwell_center_s, tick_s) + stays)
 
 
-def expected_period_s(weave: WeaveParams, travel_speed_mm_s: float, tick_s: float) -> float | None:
-    """One weave cycle in seconds, dwells included (None without weave)."""
+def _stop_restart_s(weave: WeaveParams, travel_speed_mm_s: float, tick_s: float, accel_mm_s2: float) -> float:
+    """Carrier travel time a cycle's robot-stop dwells cost besides themselves: v/a each."""
+    if weave.dwell_mode != "robot_stop":
+        return 0.0
+    ticks = (weave.dwell_left_s, weave.dwell_right_s, weave.dwell_center_s, weave.dwell_center_s,
+             *(p.stay_s for p in weave.points))
+    return sum(1 for d in ticks if _ticks_s(d, tick_s) > 0.0) * travel_speed_mm_s / accel_mm_s2
+
+
+def expected_period_s(weave: WeaveParams, travel_speed_mm_s: float, tick_s: float,
+                      accel_mm_s2: float) -> float | None:
+    """One weave cycle in seconds, dwells included (None without weave); ``accel_mm_s2``: the carrier's."""
     if not weave.enabled:
         return None
-    base_s = 1.0 / weave.nominal_frequency_hz(travel_speed_mm_s)
-    return base_s + _dwell_total_s(weave, tick_s)
+    base_s = 1.0 / weave.nominal_frequency_hz(travel_speed_mm_s) + _dwell_total_s(weave, tick_s)
+    if weave.distance_mode:
+        base_s += _stop_restart_s(weave, travel_speed_mm_s, tick_s, accel_mm_s2)
+    return base_s
 
 
-def expected_speed_mm_s(weave: WeaveParams, travel_speed_mm_s: float, tick_s: float) -> float:
-    period = expected_period_s(weave, travel_speed_mm_s, tick_s)
+def expected_speed_mm_s(weave: WeaveParams, travel_speed_mm_s: float, tick_s: float, accel_mm_s2: float) -> float:
+    period = expected_period_s(weave, travel_speed_mm_s, tick_s, accel_mm_s2)
     if period is None or weave.dwell_mode != "robot_stop":
         return travel_speed_mm_s
-    return travel_speed_mm_s * (period - _dwell_total_s(weave, tick_s)) / period
+    standing_s = _dwell_total_s(weave, tick_s) + _stop_restart_s(weave, travel_speed_mm_s, tick_s, accel_mm_s2)
+    return travel_speed_mm_s * (period - standing_s) / period
 
 
-def compare_pass(job: PassJob, figures: WeaveFigures, tick_s: float) -> tuple[Comparison, ...]:
-    """Expected against measured figures of one pass."""
+def compare_pass(job: PassJob, figures: WeaveFigures, motion: MotionSettings) -> tuple[Comparison, ...]:
+    """Expected against measured figures of one pass (``motion``: the program's tick and acceleration)."""
     weave, v = job.settings.weave, job.settings.travel_speed_mm_s
+    tick_s, accel = motion.tick_s, motion.accel_mm_s2
     bead = job.settings.bead
     centre = expected_centre_offset_mm(weave)
-    rows = [Comparison("travel speed", "mm/s", expected_speed_mm_s(weave, v, tick_s), figures.travel_speed_mm_s),
+    rows = [Comparison("travel speed", "mm/s", expected_speed_mm_s(weave, v, tick_s, accel), figures.travel_speed_mm_s),
             Comparison("centre y (groove, left)", "mm", bead.y_mm + centre[0] if centre else None,
                        figures.centre_y_mm),
             Comparison("centre z (groove, up)", "mm", bead.z_mm + centre[1] if centre else None,
                        figures.centre_z_mm)]
     if weave.enabled:
-        period = expected_period_s(weave, v, tick_s)
+        period = expected_period_s(weave, v, tick_s, accel)
         dwell_left, dwell_right = expected_dwells_s(weave, tick_s)
         rows += [Comparison("weave amplitude", "mm", expected_amplitude_mm(weave), figures.amplitude_mm),
                  Comparison("weave cycle frequency", "Hz", 1.0 / period if period else None, figures.frequency_hz),

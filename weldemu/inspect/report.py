@@ -26,7 +26,7 @@ def _f(value: float | None, fmt: str = ".3f") -> str:
 def _comparisons(ins: Inspection, pm: PassMeasurement) -> tuple[Comparison, ...]:
     if pm.job is None or ins.program is None:
         return ()
-    return compare_pass(pm.job, pm.figures, ins.program.motion.tick_s)
+    return compare_pass(pm.job, pm.figures, ins.program.motion)
 
 
 # ---- JSON -------------------------------------------------------------------------------
