@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from typing import Callable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -143,7 +144,7 @@ def check_fits(weave: WeaveParams, limits: WeaveLimits, tick_s: float, travel_sp
                     f"(max_lateral_accel_mm_s2 {limits.accel_mm_s2:.0f}, lateral speed {limits.speed_mm_s:.1f} mm/s)")
 
 
-def _search(make, failing: float, safe: float, limits: WeaveLimits, tick_s: float,
+def _search(make: Callable[[float], WeaveParams], failing: float, safe: float, limits: WeaveLimits, tick_s: float,
             travel_speed_mm_s: float) -> float | None:
     """Bisection between ``failing`` and ``safe`` for the value nearest ``failing`` that fits; None when
     ``safe`` does not fit either."""

@@ -7,8 +7,11 @@ phase (and the dwell state machine), evaluates the pattern and returns the
 torch offset from the carrier point in mm, base frame, plus the share of
 ``ds_mm`` the carrier may travel this tick (``travel_scale``: 1, except in a
 ``robot_stop`` dwell where it is 0 while the TCP stands still and the
-fraction of the tick spent moving on the ticks of arrival and departure).
-The caller advances the carrier by ``travel_scale * ds_mm``.
+fraction of the tick spent moving on the ticks of arrival and departure:
+the rampless carrier of ``preview``). The pass runtime instead limits its
+carrier's feed by ``robot_stop_feed`` so the carrier, decelerating at the
+motion acceleration, is at rest through every robot-stop dwell, and passes
+the carrier's actual travel of the tick as ``ds_mm``.
 
 Parameter changes requested with ``request_params`` are validated at once
 (UserError) and take effect at the next cycle boundary (phase wrap through
