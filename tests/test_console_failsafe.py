@@ -4,6 +4,7 @@ import argparse
 import itertools
 import math
 import random
+import re
 import signal
 import socket
 import subprocess
@@ -35,14 +36,21 @@ TICK_S = 0.001
 CODEC = CellCodec()
 SEAM_X_MM = 450.0        # the test seam runs along +y at x = 450 with the torch down: +W (left) is -x
 PROGRAMMED = WeaveParams(pattern="sine", amplitude_mm=2.0, frequency_hz=2.0)
+
+
+def as_programmed(weave: WeaveParams) -> WeaveParams:
+    """The running weave without the acceleration limit pre-flight derived from the arm (the program gives none)."""
+    return replace(weave, max_lateral_accel_mm_s2=None)
 _channels = itertools.count()
 
 
-def make_cell(directory: Path, extra: str = "", port=None, seam_end_y_mm: float = 6.0, **service_kwargs) -> Cell:
-    """The test program (its seam ending at ``seam_end_y_mm``) on the cell weldemu builds (the power source
-    set from the program), stepped by hand."""
+def make_cell(directory: Path, extra: str = "", port=None, seam_end_y_mm: float = 6.0, weave_extra: str = "",
+              **service_kwargs) -> Cell:
+    """The test program (its seam ending at ``seam_end_y_mm``, ``weave_extra`` lines added to its [weave])
+    on the cell weldemu builds (the power source set from the program), stepped by hand."""
     path = write_program(directory, extra=extra)
-    path.write_text(path.read_text().replace("[450, 6, 100]", f"[450, {seam_end_y_mm:g}, 100]"))
+    path.write_text(path.read_text().replace("[450, 6, 100]", f"[450, {seam_end_y_mm:g}, 100]")
+                    .replace("[weave]\n", "[weave]\n" + weave_extra))
     plan = preflight(load_program(path))
     bus_args = argparse.Namespace(interface="virtual", channel=f"console-failsafe-{next(_channels)}", bitrate=None,
                                   data_bitrate=None, fd=True)
@@ -133,18 +141,43 @@ def test_bias_change_is_blended_in_and_the_weld_ends_done(tmp_path):
     cell.close()
 
 
-def test_a_change_beyond_the_joint_limits_is_refused_naming_why_and_nothing_changes(cell):
+@pytest.fixture
+def loose_cell(tmp_path):
+    """The test program with a lateral acceleration limit above what the arm follows (10000 mm/s^2)."""
+    c = make_cell(tmp_path, weave_extra="max_lateral_accel_mm_s2 = 10000.0\n")
+    yield c
+    c.close()
+
+
+def test_a_change_beyond_the_joint_limits_is_refused_naming_why_and_nothing_changes(loose_cell):
+    cell = loose_cell
     welding(cell, after_s=0.3)
     cell.send(b"$WEAVE amplitude_mm=10 frequency_hz=5\n")      # within the weave's own limits (9870 mm/s^2)
     (line,) = cell.replies(1, expect=1)
     assert line.startswith("error:13 $WEAVE amplitude_mm=10 frequency_hz=5: joint ")
     assert "exceeds its limit" in line and "mm along short" in line
     seq = cell.ctrl.sequencer
-    assert seq.weave_params == PROGRAMMED
+    assert seq.weave_params == replace(PROGRAMMED, max_lateral_accel_mm_s2=10000.0)
     cell.step_until(lambda: seq.finished)
     assert ended_clean(cell)
     _, w = lateral_mm(cell.frames())
     assert np.abs(w).max() == pytest.approx(2.0, abs=0.01)      # the programmed amplitude throughout
+
+
+def test_a_change_beyond_the_arms_weave_limit_is_refused_naming_a_frequency_that_fits(cell):
+    # The program gives no max_lateral_accel_mm_s2: the change is checked against the arm's (docs/pattern.md
+    # "Limits from the arm"); a sine of 10 mm needs A (2 pi f)^2, so the named maximum is sqrt(limit / A) / 2 pi.
+    welding(cell, after_s=0.3)
+    cell.send(b"$WEAVE amplitude_mm=10 frequency_hz=5\n")
+    (line,) = cell.replies(1, expect=1)
+    match = re.fullmatch(r"error:13 weave\.frequency_hz: 5 needs a peak lateral acceleration of 9870 mm/s\^2 > "
+                         r"max_lateral_accel_mm_s2 = ([\d.]+); maximum frequency_hz here ([\d.]+)", line)
+    assert match, line
+    limit, f_max = float(match.group(1)), float(match.group(2))
+    assert f_max == pytest.approx(math.sqrt(limit / 10.0) / (2.0 * math.pi), abs=0.05)
+    assert as_programmed(cell.ctrl.sequencer.weave_params) == PROGRAMMED
+    cell.step_until(lambda: cell.ctrl.sequencer.finished)
+    assert ended_clean(cell)
 
 
 RANDOM_RANGES = {"amplitude_mm": (0.5, 10.0), "frequency_hz": (0.5, 5.0), "bias_mm": (-3.0, 3.0),
