@@ -76,33 +76,35 @@ def jacobian(robot: DHRobot, q_rad: Array) -> Array:
 
 
 def derive_limits(robot: DHRobot, seam: Seam, bead: BeadPass, q_start_rad: Array,
-                  travel_speed_mm_s: float, carrier_accel_mm_s2: float) -> WeaveLimits:
-    """The weave limits at ``SAMPLES`` poses of ``seam`` (module docstring). Unreachable samples are
-    left out (pre-flight names them); with none reachable the loosest limits are returned."""
+                  travel_speed_mm_s: float, carrier_accel_mm_s2: float) -> WeaveLimits | None:
+    """The weave limits at ``SAMPLES`` poses of ``seam`` (module docstring); None when a sample is out of
+    reach (pre-flight then names the unreachable pose, the weave is checked against the loosest limit)."""
     s_mm = np.linspace(0.0, seam.length_mm, SAMPLES)
     poses = np.array([bead_pose_base(seam, s, bead) for s in s_mm])
     try:
         q = robot.ik_nearest_path(poses, q_start_rad)
-    except UnreachablePoseError as exc:
-        keep = exc.pose_index or 0
-        s_mm, q = s_mm[:keep], (robot.ik_nearest_path(poses[:keep], q_start_rad) if keep else np.zeros((0, 6)))
+    except UnreachablePoseError:
+        return None
     accel, speed = [], []
     for s, qk in zip(s_mm, q):
-        to_joints = np.linalg.inv(jacobian(robot, qk))[:, :3] * 1e-3       # rad per mm
+        try:
+            to_joints = np.linalg.inv(jacobian(robot, qk))[:, :3] * 1e-3       # rad per mm
+        except np.linalg.LinAlgError:       # a singular pose: no torch acceleration is safe there
+            accel.append(0.0)
+            speed.append(0.0)
+            continue
         worst = np.linalg.norm(to_joints, axis=1)
         along = np.abs(to_joints @ seam.tangent(float(s)))
         accel.append(float(np.min((MARGIN * robot.max_accel_rad_s2 - along * carrier_accel_mm_s2) / worst)))
         speed.append(float(np.min((MARGIN * robot.max_velocity_rad_s - along * travel_speed_mm_s) / worst)))
-    if not accel:
-        return WeaveLimits(ACCEL_MAX_MM_S2, 0.0, math.inf, 0.0)
     ka, kv = int(np.argmin(accel)), int(np.argmin(speed))
     return WeaveLimits(min(max(accel[ka], ACCEL_MIN_MM_S2), ACCEL_MAX_MM_S2), float(s_mm[ka]),
                        max(speed[kv], 0.0), float(s_mm[kv]))
 
 
-def with_limits(weave: WeaveParams, limits: WeaveLimits) -> WeaveParams:
+def with_limits(weave: WeaveParams, limits: WeaveLimits | None) -> WeaveParams:
     """``weave`` with the derived acceleration limit where the program gives none (an explicit one wins)."""
-    if not weave.enabled or weave.max_lateral_accel_mm_s2 is not None:
+    if limits is None or not weave.enabled or weave.max_lateral_accel_mm_s2 is not None:
         return weave
     return replace(weave, max_lateral_accel_mm_s2=round(limits.accel_mm_s2, 1))
 
