@@ -19,6 +19,7 @@ from firmware_py.pattern.stitch import ArcFeedback, StitchCommand, StitchSequenc
 from firmware_py.pattern.weave import WeaveGenerator
 from firmware_py.program import PassSettings, Program
 from firmware_py.torch import TorchPath
+from firmware_py.weave_limits import WeaveLimits, cell_robot, derive_limits, with_limits
 
 # Speed (docs/run_speed.md): the per-tick code compares module-level names, never an enum member
 # looked up on its class (the enum metaclass's attribute hook slows every lookup on the class).
@@ -50,6 +51,7 @@ class PassJob:
     skipped_stitch: StitchSpan | None = None     # the remainder at the seam end left unwelded (the layout's)
     skipped_reason: str = ""
     slowdowns: tuple[CornerSlowdown, ...] = ()
+    weave_limits: WeaveLimits | None = None     # what the arm allows the weave here (None: no weave)
 
     @property
     def label(self) -> str:
@@ -75,8 +77,6 @@ class PassRuntime:
         self.job = job
         self.sequencer = sequencer
         self.torch = torch
-        self._tick_s = tick_s
-        self._speed_mm_s = 0.0
         motion = sequencer.motion
         self._feed = 1.0
         self._feed_step = motion.accel_mm_s2 * tick_s / motion.travel_speed_mm_s
@@ -98,16 +98,18 @@ class PassRuntime:
         weave's own robot-stop holds (0: feed hold).
         """
         welding = self.sequencer.state is _WELD
-        share = self.torch.weave_step(welding, self._speed_mm_s * self._tick_s * self._feed)
-        # The carrier's feed follows holds (robot-stop dwell, feed hold) at the
-        # motion acceleration, never in one tick: a step from travel speed to 0
-        # would be an acceleration of v/dt (7 m/s^2 at 7 mm/s), beyond the joints.
-        target = share * feed_scale
+        motion = self.sequencer.motion
+        # The carrier's feed follows holds (robot-stop dwell, feed hold) and corner slowdowns at the
+        # motion acceleration, never in one tick: a step from travel speed to 0 would be an acceleration
+        # of v/dt (7 m/s^2 at 7 mm/s), beyond the joints. A robot-stop dwell is anticipated, so the
+        # carrier is at rest when the dwell begins rather than creeping into it.
+        target = feed_scale
         if self._slow and welding:
             target = min([target] + [ratio for lo, hi, ratio in self._slow if lo <= self._s_mm <= hi])
-        self._feed = min(max(target, self._feed - self._feed_step), self._feed + self._feed_step)
+        stop = self.torch.weave.robot_stop_feed(motion.travel_speed_mm_s, motion.accel_mm_s2) if welding else 1.0
+        self._feed = min(max(target, self._feed - self._feed_step), self._feed + self._feed_step, stop)
         cmd = self.sequencer.step(feedback, feed_scale=self._feed)
-        self._speed_mm_s = abs(cmd.speed_mm_s)
+        self.torch.weave_step(welding, cmd.s_mm)
         self._s_mm = cmd.s_mm
         return cmd, self.torch.pose(cmd)
 
@@ -119,12 +121,19 @@ class PassRuntime:
 def plan_passes(program: Program) -> tuple[PassJob, ...]:
     """Every pass of the program in execution order."""
     jobs: list[PassJob] = []
+    robot = None
     for seam_index, seam_spec in enumerate(program.seams):
         seam = seam_spec.geometry()
         layout = seam_spec.stitch.layout(seam.length_mm, f"seam[{seam_index}].stitch")
         wait_s = seam_spec.multipass.interpass_wait_s if seam_spec.multipass else 0.0
         for settings in program.passes(seam_index):
+            limits = None
+            if settings.weave.enabled:      # the weave's limits from the arm at this bead's poses
+                robot = robot or cell_robot(program)
+                limits = derive_limits(robot, seam, settings.bead, program.robot.home_rad(),
+                                       settings.travel_speed_mm_s, program.motion.accel_mm_s2)
+                settings = replace(settings, weave=with_limits(settings.weave, limits))
             jobs.append(PassJob(len(jobs) + 1, seam_index, seam_spec.name, seam, settings, layout.spans,
                                 seam_spec.stitch.weave_phase_continuous, wait_s, layout.skipped,
-                                layout.skipped_reason))
+                                layout.skipped_reason, limits))
     return tuple(jobs)
