@@ -135,5 +135,5 @@ def plan_passes(program: Program) -> tuple[PassJob, ...]:
                 settings = replace(settings, weave=with_limits(settings.weave, limits))
             jobs.append(PassJob(len(jobs) + 1, seam_index, seam_spec.name, seam, settings, layout.spans,
                                 seam_spec.stitch.weave_phase_continuous, wait_s, layout.skipped,
-                                layout.skipped_reason, limits))
+                                layout.skipped_reason, weave_limits=limits))
     return tuple(jobs)
