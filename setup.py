@@ -1,10 +1,11 @@
 """Build of the C fast paths; the package metadata is in pyproject.toml.
 
 * firmware_py/kinematics/_nearest_core.c: the per-tick IK search (reference: nearest.py);
-* canbus/nodes/_drive_bank.c: the emulated drives' steady state in lockstep (reference:
-  canbus/nodes/drive.py and servo.py, through canbus/nodes/bank.py);
-* canbus/_payload.c: the codec's receive checks and decode of the tick's frames (reference:
-  canbus.packer.PythonPayloadCodec); canbus/_payload.h is shared with the drive bank.
+* canbus/nodes/_drive_bank.c (and its _payload.h): the emulated drives' steady state in lockstep
+  (reference: canbus/nodes/drive.py and servo.py, through canbus/nodes/bank.py).
+
+Each stays because a benchmark shows it is needed (docs/run_speed.md, "Which C stays"): without
+it the loop costs more than 5 % over the previous landing's instructions per tick.
 
 The cell's DBC is the checkout's dbc/weld_cell.dbc (the contract, at the top level); build_py
 copies it into the canbus package, so that wheels and installs from the sdist carry it
@@ -43,10 +44,8 @@ if sys.implementation.name == "cpython":
                                  sources=["firmware_py/kinematics/_nearest_core.c"],
                                  extra_compile_args=BIT_EXACT_FLAGS, libraries=["m"], optional=True))
     ext_modules.append(Extension("canbus.nodes._drive_bank", sources=["canbus/nodes/_drive_bank.c"],
-                                 depends=["canbus/_payload.h"], extra_compile_args=BIT_EXACT_FLAGS, libraries=["m"],
-                                 optional=True))
-    ext_modules.append(Extension("canbus._payload", sources=["canbus/_payload.c"], depends=["canbus/_payload.h"],
-                                 extra_compile_args=BIT_EXACT_FLAGS, optional=True))
+                                 depends=["canbus/nodes/_payload.h"], extra_compile_args=BIT_EXACT_FLAGS,
+                                 libraries=["m"], optional=True))
 else:
     print(f"weldemu: C cores not built for {sys.implementation.name} (they use CPython's C API); "
           "the Python paths are used", file=sys.stderr)

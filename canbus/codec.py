@@ -24,9 +24,8 @@ else to cantools (which then encodes or raises). Decoding with
 ``decode_choices=False`` (the receivers' path) uses a decoder generated from
 the DBC layout (``canbus.packer.TupleUnpacker``, bit-exact with cantools'
 ``Message.decode``, range checks included; ``decode_choices=True`` stays on
-cantools). The typed helpers of the tick's frames run in C where the
-message allows it (``canbus.packer.payload_codec``, same values and bytes,
-anything doubtful handed back to the Python paths). ``check`` and
+cantools); the typed helpers of the tick's frames use the same generated
+code (``canbus.packer.PayloadCodec``). ``check`` and
 the decoders are pure functions of the frame's id, flags and payload, and the
 same frame reaches several receivers (six drives decode every SYNC and
 JointSetpoints), so the outcome for the latest frame of each DBC id is kept
@@ -38,6 +37,7 @@ Positions are radians, currents amperes, voltages volts, wire feed m/min.
 from __future__ import annotations
 
 import functools
+import operator
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import NamedTuple
@@ -51,7 +51,7 @@ from cantools.database.namedsignalvalue import NamedSignalValue
 from canbus import ids
 from canbus.crc import Reject, Rejection, payload_crc, with_payload_crc
 from canbus.errors import UserError
-from canbus.packer import LinearPacker, SignalPacker, TupleUnpacker, accepted_range, payload_codec
+from canbus.packer import LinearPacker, PayloadCodec, SignalPacker, TupleUnpacker, accepted_range
 
 # Installed from a wheel or the sdist, the DBC is inside the package (setup.py copies it there);
 # in the checkout (an editable install) it is dbc/weld_cell.dbc.
@@ -60,6 +60,8 @@ DEFAULT_DBC_PATH = (_PACKAGED_DBC_PATH if _PACKAGED_DBC_PATH.exists()
                     else Path(__file__).resolve().parent.parent / "dbc" / "weld_cell.dbc")
 CRC_SUFFIX = "_Crc"
 CRC_BYTES = 2
+#: A typed path's bound (values, pack), kept as attributes: one lookup fewer per frame on the tick.
+_typed_paths = operator.attrgetter("values", "pack")
 
 
 class FrameRejected(Exception):
@@ -226,10 +228,10 @@ class CellCodec:
         sp_signals = ([f"SP_J{j}" for j in range(1, ids.JOINT_COUNT + 1)]
                       + [f"SP_Ctrl{j}" for j in range(1, ids.JOINT_COUNT + 1)] + ["SP_Counter"])
         self._sp_signals = tuple(sp_signals)
-        self._sp_values, self._sp_pack = payload_codec(sp, sp_signals, self._sp_crc)
+        self._sp_values, self._sp_pack = _typed_paths(PayloadCodec(sp, sp_signals, self._sp_crc))
         sync = self.message("SYNC")
         self._sync_id = sync.frame_id
-        self._sync_values, self._sync_pack = payload_codec(sync, ["SYNC_Counter"], None)
+        self._sync_values, self._sync_pack = _typed_paths(PayloadCodec(sync, ["SYNC_Counter"], None))
         self._sync_id_set = frozenset((sync.frame_id,))
         self._df_packers: dict[int, LinearPacker] = {}   # by joint
         self._df_packs: dict[int, Callable[[Sequence[float]], bytes]] = {}   # by joint
@@ -241,7 +243,7 @@ class CellCodec:
             p = f"DF{joint}"
             packer = LinearPacker(df, [f"{p}_ActualPos", f"{p}_Statusword", f"{p}_Counter", f"{p}_FollowingError"])
             self._df_packers[joint] = packer
-            values, self._df_packs[joint] = payload_codec(df, packer.signal_names, None)
+            values, self._df_packs[joint] = _typed_paths(PayloadCodec(df, packer.signal_names, None))
             self._df_values[df.frame_id] = (joint, values)
             self._df_ids[joint] = df.frame_id
             self._df_joint_by_id[df.frame_id] = joint
@@ -250,11 +252,12 @@ class CellCodec:
         self._wps_id = wps.frame_id
         self._wps_id_set = frozenset((wps.frame_id,))
         self._wps_crc = self._by_name[wps.name].crc_slice
-        self._wps_values, self._wps_pack = payload_codec(wps, WPS_STATUS_SIGNALS, self._wps_crc)
+        self._wps_values, self._wps_pack = _typed_paths(PayloadCodec(wps, WPS_STATUS_SIGNALS, self._wps_crc))
         arc = self.message("ArcCommand")
         self._arc_id = arc.frame_id
         self._arc_id_set = frozenset((arc.frame_id,))
-        self._arc_values, self._arc_pack = payload_codec(arc, ARC_COMMAND_SIGNALS, self._by_name[arc.name].crc_slice)
+        self._arc_values, self._arc_pack = _typed_paths(PayloadCodec(arc, ARC_COMMAND_SIGNALS,
+                                                                      self._by_name[arc.name].crc_slice))
         # Frame id -> its typed decoder: one that accepts a frame has checked all that ``check`` checks.
         self._typed_values = {self._sp_id: self._sp_values, self._sync_id: self._sync_values,
                               self._wps_id: self._wps_values, self._arc_id: self._arc_values,

@@ -22,11 +22,10 @@ hand-typed):
 Tests (``tests/test_can_fastpath.py``) check both bit-exact against cantools
 over random values (``hypothesis``).
 
-``payload_codec`` gives a message's typed receive and send path: the C
-``canbus._payload.PayloadCodec`` for the messages ``c_fields`` accepts, with
-``PythonPayloadCodec`` (the receive checks, ``TupleUnpacker``,
-``LinearPacker``, the CRC) as its reference and for the rest
-(``tests/test_can_payload_codec.py``).
+``PayloadCodec`` is a message's typed receive and send path (the receive
+checks, ``TupleUnpacker``, ``LinearPacker``, the CRC;
+``tests/test_can_payload_codec.py``). ``c_fields`` gives the layout the drive
+bank's C core decodes JointSetpoints with.
 """
 from __future__ import annotations
 
@@ -39,12 +38,7 @@ from cantools.database import EncodeError
 from cantools.database.can import Message
 from cantools.database.conversion import BaseConversion, IdentityConversion, LinearConversion, NamedSignalConversion
 
-from canbus.c_extensions import load_c_extension
-from canbus.crc import data_id_crc, payload_crc, with_payload_crc
-
-# None where not built or WELDEMU_NO_C is set: PythonPayloadCodec gives the same values and bytes
-_payload = load_c_extension("canbus._payload")
-_CPayloadCodec = None if _payload is None else _payload.PayloadCodec
+from canbus.crc import payload_crc, with_payload_crc
 
 # cantools' strict range check allows this many scale steps of slack.
 _RANGE_SLACK_STEPS = 1e-6
@@ -356,7 +350,7 @@ class SignalPacker:
 
 
 def c_fields(message: Message) -> tuple | None:
-    """Every signal of ``message`` as a field of the C decoders (``canbus/_payload.h``): ``(start,
+    """Every signal of ``message`` as a field of the drive bank's C decoder (``canbus/nodes/_payload.h``): ``(start,
     length, signed, scaled, scale, offset, lo, hi, choices)`` with ``lo..hi`` from
     :func:`accepted_range` and ``choices`` the raw values of its value table (``()``: none); ``None``
     when one is beyond them (not a little-endian integer of at most 32 bits, a conversion other than
@@ -377,8 +371,8 @@ def c_fields(message: Message) -> tuple | None:
     return tuple(fields)
 
 
-class PythonPayloadCodec:
-    """One message's typed receive and send path: the reference of ``canbus._payload.PayloadCodec``.
+class PayloadCodec:
+    """One message's typed receive and send path.
 
     ``values(msg)``: the values of ``signal_names`` in a received frame, or
     ``None``: the receive checks of the codec's typed paths (a data frame with
@@ -388,10 +382,7 @@ class PythonPayloadCodec:
 
     ``pack(values)``: the payload of ``values`` (order ``signal_names``) as
     :class:`LinearPacker` packs it, the CRC field filled in; raises cantools'
-    ``EncodeError`` for a value outside its range. (The C codec returns
-    ``None`` instead, and the caller then calls this path's packer.)
-
-    :func:`payload_codec` picks the C one where it can.
+    ``EncodeError`` for a value outside its range.
     """
 
     def __init__(self, message: Message, signal_names: Sequence[str], crc: slice | None) -> None:
@@ -412,36 +403,3 @@ class PythonPayloadCodec:
     def pack(self, values: Sequence[float]) -> bytes:
         data = self.packer.pack(values)
         return data if self.crc is None else with_payload_crc(self.frame_id, data, self.crc)
-
-
-def c_payload_codec(message: Message, signal_names: Sequence[str], crc: slice | None):
-    """The C ``PayloadCodec`` of ``message`` (``values`` as :class:`PythonPayloadCodec`'s; ``pack``
-    its bytes or ``None``), or ``None`` when the C core is not built or :func:`c_fields` refuses the
-    message."""
-    fields = c_fields(message)
-    if _CPayloadCodec is None or fields is None:
-        return None
-    index = {signal.name: k for k, signal in enumerate(message.signals)}
-    try:
-        signals = tuple(index[name] for name in signal_names)
-    except KeyError as exc:
-        raise ValueError(f"{message.name}: no signal {exc.args[0]}") from None
-    crc_start, crc_stop = (crc.start, crc.stop) if crc is not None else (0, 0)
-    return _CPayloadCodec(message.frame_id, message.length, crc_start, crc_stop, data_id_crc(message.frame_id),
-                          fields, signals)
-
-
-def payload_codec(message: Message, signal_names: Sequence[str],
-                  crc: slice | None) -> tuple[Callable[[object], tuple | None], Callable[[Sequence[float]], bytes]]:
-    """``(values, pack)``, the typed paths of ``message`` for ``signal_names``: those of the C codec
-    where :func:`c_payload_codec` gives one, else :class:`PythonPayloadCodec`'s; the C ``pack`` hands
-    whatever it leaves (``None``) to the Python packer, which packs it or raises cantools' error."""
-    reference = PythonPayloadCodec(message, signal_names, crc)
-    fast = c_payload_codec(message, signal_names, crc)
-    if fast is None:
-        return reference.values, reference.pack
-
-    def pack(values: Sequence[float]) -> bytes:
-        data = fast.pack(values)
-        return reference.pack(values) if data is None else data
-    return fast.values, pack

@@ -6,7 +6,6 @@ import pytest
 from cantools.database import EncodeError
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from implementations import IMPLEMENTATIONS, built_c_extension, codec_of, requires_c
 
 from canbus import ids
 from canbus.codec import CellCodec, FrameRejected, fd_frame
@@ -159,74 +158,64 @@ CTRL = st.integers(0, 31)
 COUNTER = st.integers(0, 255)
 
 
-@pytest.mark.parametrize("implementation", IMPLEMENTATIONS)
 @settings(max_examples=300, deadline=None)
 @given(st.lists(POS, min_size=6, max_size=6), st.lists(CTRL, min_size=6, max_size=6), COUNTER)
-def test_joint_setpoints_fast_path_is_bit_exact_with_cantools(implementation, pos, ctrl, counter):
-    codec = codec_of(implementation)
-    fast = codec.encode_joint_setpoints(pos, ctrl, counter)
+def test_joint_setpoints_fast_path_is_bit_exact_with_cantools(pos, ctrl, counter):
+    fast = CODEC.encode_joint_setpoints(pos, ctrl, counter)
     signals = {**{f"SP_J{j}": p for j, p in enumerate(pos, 1)},
                **{f"SP_Ctrl{j}": c for j, c in enumerate(ctrl, 1)}, "SP_Counter": counter}
-    assert bytes(fast.data) == codec.encode_data("JointSetpoints", signals)
-    frame = codec.decode_joint_setpoints(fast)
-    _, slow = codec.decode(fast)
+    assert bytes(fast.data) == CODEC.encode_data("JointSetpoints", signals)
+    frame = CODEC.decode_joint_setpoints(fast)
+    _, slow = CODEC.decode(fast)
     assert frame.positions_rad == tuple(slow[f"SP_J{j}"] for j in range(1, 7))
     assert frame.ctrl == tuple(ctrl) and frame.counter == counter
 
 
-@pytest.mark.parametrize("implementation", IMPLEMENTATIONS)
 @settings(max_examples=300, deadline=None)
 @given(st.integers(1, 6), POS, st.integers(0, 0xFFFF), COUNTER, st.integers(-128, 127).map(lambda r: r * 1e-4))
-def test_drive_feedback_fast_path_is_bit_exact_with_cantools(implementation, joint, pos, status, counter, fe):
-    codec = codec_of(implementation)
-    fast = codec.encode_drive_feedback(joint, pos, status, counter, fe)
+def test_drive_feedback_fast_path_is_bit_exact_with_cantools(joint, pos, status, counter, fe):
+    fast = CODEC.encode_drive_feedback(joint, pos, status, counter, fe)
     p = f"DF{joint}"
-    slow_bytes = codec.encode_data(f"DriveFeedback{joint}", {f"{p}_ActualPos": pos, f"{p}_Statusword": status,
+    slow_bytes = CODEC.encode_data(f"DriveFeedback{joint}", {f"{p}_ActualPos": pos, f"{p}_Statusword": status,
                                                             f"{p}_Counter": counter, f"{p}_FollowingError": fe})
     assert bytes(fast.data) == slow_bytes
     assert fast.arbitration_id == ids.drive_feedback_id(joint)
-    frame = codec.decode_drive_feedback(fast)
-    _, slow = codec.decode(fast)
+    frame = CODEC.decode_drive_feedback(fast)
+    _, slow = CODEC.decode(fast)
     assert frame == (joint, slow[f"{p}_ActualPos"], slow[f"{p}_Statusword"], slow[f"{p}_Counter"],
                      slow[f"{p}_FollowingError"])
 
 
-@pytest.mark.parametrize("implementation", IMPLEMENTATIONS)
-def test_fast_paths_refuse_what_cantools_refuses(implementation):
-    codec = codec_of(implementation)
+def test_fast_paths_refuse_what_cantools_refuses():
     with pytest.raises(EncodeError):
-        codec.encode_joint_setpoints([13.0, 0, 0, 0, 0, 0], [0] * 6, 0)
+        CODEC.encode_joint_setpoints([13.0, 0, 0, 0, 0, 0], [0] * 6, 0)
     with pytest.raises(EncodeError):
-        codec.encode_joint_setpoints([0.0] * 6, [32, 0, 0, 0, 0, 0], 0)
+        CODEC.encode_joint_setpoints([0.0] * 6, [32, 0, 0, 0, 0, 0], 0)
     with pytest.raises(EncodeError):
-        codec.encode_drive_feedback(1, 0.0, 0x1_0000, 0, 0.0)
+        CODEC.encode_drive_feedback(1, 0.0, 0x1_0000, 0, 0.0)
 
 
-@pytest.mark.parametrize("implementation", IMPLEMENTATIONS)
-def test_following_error_is_saturated_to_its_field(implementation):
-    codec = codec_of(implementation)
-    frame = codec.decode_drive_feedback(codec.encode_drive_feedback(2, 0.0, 0, 0, 0.5))
+def test_following_error_is_saturated_to_its_field():
+    frame = CODEC.decode_drive_feedback(CODEC.encode_drive_feedback(2, 0.0, 0, 0, 0.5))
     assert frame.following_error_rad == pytest.approx(0.0127)
-    frame = codec.decode_drive_feedback(codec.encode_drive_feedback(2, 0.0, 0, 0, -0.5))
+    frame = CODEC.decode_drive_feedback(CODEC.encode_drive_feedback(2, 0.0, 0, 0, -0.5))
     assert frame.following_error_rad == pytest.approx(-0.0128)
 
 
-@pytest.mark.parametrize("implementation", IMPLEMENTATIONS)
-def test_fast_decoders_reject_bad_frames(implementation):
-    codec = codec_of(implementation)
-    sp = codec.encode_joint_setpoints([0.1] * 6, [15] * 6, 3)
+def test_fast_decoders_reject_bad_frames():
+    sp = CODEC.encode_joint_setpoints([0.1] * 6, [15] * 6, 3)
     corrupted = bytearray(sp.data)
     corrupted[0] ^= 0x01
     for frame, reason in [(_fd(0x281, bytes(corrupted)), Reject.CRC),
                           (_fd(0x281, bytes(sp.data[:24])), Reject.LENGTH),
                           (_fd(0x182, bytes(8)), Reject.UNKNOWN_ID)]:
         with pytest.raises(FrameRejected) as info:
-            codec.decode_joint_setpoints(frame)
+            CODEC.decode_joint_setpoints(frame)
         assert info.value.rejection.reason is reason
     for frame, reason in [(_fd(0x183, bytes(7)), Reject.LENGTH), (_fd(0x281, bytes(8)), Reject.UNKNOWN_ID),
                           (_fd(0x183, (0x7FFFFFFF).to_bytes(4, "little") + bytes(4)), Reject.DECODE)]:
         with pytest.raises(FrameRejected) as info:
-            codec.decode_drive_feedback(frame)
+            CODEC.decode_drive_feedback(frame)
         assert info.value.rejection.reason is reason
 
 

@@ -10,7 +10,6 @@ import can
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from implementations import IMPLEMENTATIONS, codec_of, python_paths
 
 from canbus import ids
 from canbus.codec import ARC_COMMAND_SIGNALS, WPS_STATUS_SIGNALS, CellCodec, FrameRejected
@@ -101,31 +100,27 @@ def test_decode_without_choices_matches_reference(name, data):
         assert (None if checked is None else checked.reason) is (Reject.CRC if reason is Reject.CRC else None)
 
 
-@pytest.mark.parametrize("implementation", IMPLEMENTATIONS)
 @settings(max_examples=300, deadline=None)
 @given(st.lists(st.integers(-12_566_371, 12_566_371), min_size=6, max_size=6),
        st.lists(st.integers(0, 31), min_size=6, max_size=6), st.integers(0, 255))
-def test_decode_joint_setpoints_equals_cantools(implementation, raw_positions, ctrl, counter):
-    codec = codec_of(implementation)
+def test_decode_joint_setpoints_equals_cantools(raw_positions, ctrl, counter):
     positions = [r * 1e-6 for r in raw_positions]
-    msg = codec.encode_joint_setpoints(positions, ctrl, counter)
-    expected = codec.message("JointSetpoints").decode(bytes(msg.data), decode_choices=False)
+    msg = CODEC.encode_joint_setpoints(positions, ctrl, counter)
+    expected = CODEC.message("JointSetpoints").decode(bytes(msg.data), decode_choices=False)
     for _ in range(2):
-        got = codec.decode_joint_setpoints(msg)
+        got = CODEC.decode_joint_setpoints(msg)
         assert got.positions_rad == tuple(expected[f"SP_J{j}"] for j in range(1, 7))
         assert got.ctrl == tuple(expected[f"SP_Ctrl{j}"] for j in range(1, 7))
         assert got.counter == expected["SP_Counter"] == counter
 
 
-@pytest.mark.parametrize("implementation", IMPLEMENTATIONS)
 @settings(max_examples=300, deadline=None)
 @given(st.integers(1, 6), st.integers(-12_566_371, 12_566_371), st.integers(0, 0xFFFF), st.integers(0, 255),
        st.integers(-128, 127))
-def test_decode_drive_feedback_equals_cantools(implementation, joint, raw_pos, word, counter, raw_fe):
-    codec = codec_of(implementation)
-    msg = codec.encode_drive_feedback(joint, raw_pos * 1e-6, word, counter, raw_fe * 1e-4)
-    expected = codec.message(f"DriveFeedback{joint}").decode(bytes(msg.data), decode_choices=False)
-    got = codec.decode_drive_feedback(msg)
+def test_decode_drive_feedback_equals_cantools(joint, raw_pos, word, counter, raw_fe):
+    msg = CODEC.encode_drive_feedback(joint, raw_pos * 1e-6, word, counter, raw_fe * 1e-4)
+    expected = CODEC.message(f"DriveFeedback{joint}").decode(bytes(msg.data), decode_choices=False)
+    got = CODEC.decode_drive_feedback(msg)
     p = f"DF{joint}"
     assert got == (joint, expected[f"{p}_ActualPos"], expected[f"{p}_Statusword"], expected[f"{p}_Counter"],
                    expected[f"{p}_FollowingError"])
@@ -135,11 +130,10 @@ TYPED_DECODERS = {"WpsStatus": ("decode_wps_status", WPS_STATUS_SIGNALS),
                   "ArcCommand": ("decode_arc_command", ARC_COMMAND_SIGNALS)}
 
 
-@pytest.mark.parametrize("implementation", IMPLEMENTATIONS)
 @pytest.mark.parametrize("name", sorted(TYPED_DECODERS))
 @settings(max_examples=500, deadline=None)
 @given(data=st.data(), fix_crc=st.booleans())
-def test_typed_decode_equals_reference(implementation, name, data, fix_crc):
+def test_typed_decode_equals_reference(name, data, fix_crc):
     """Random payloads (CRC made valid or not): the typed decode accepts exactly what the reference
     accepts, with cantools' values, and otherwise raises the reference's reason."""
     message = CODEC.message(name)
@@ -148,8 +142,7 @@ def test_typed_decode_equals_reference(implementation, name, data, fix_crc):
     if fix_crc:
         payload = with_valid_crc(message, payload)
     reason, expected = reference_decode(message, payload)
-    with python_paths(implementation):
-        decode = getattr(CellCodec(), method)       # a new codec: no memo of an earlier example's frame
+    decode = getattr(CellCodec(), method)       # a new codec: no memo of an earlier example's frame
     if reason is None:
         got = decode(frame(message, payload))
         assert got == tuple(expected[n] for n in signal_names)
@@ -169,84 +162,72 @@ GOOD_SIGNALS = {
 }
 
 
-@pytest.mark.parametrize("implementation", IMPLEMENTATIONS)
 @pytest.mark.parametrize("name", sorted(TYPED_DECODERS))
-def test_typed_decode_rejects_other_frames_with_the_general_reasons(implementation, name):
-    codec = codec_of(implementation)
+def test_typed_decode_rejects_other_frames_with_the_general_reasons(name):
     method, signal_names = TYPED_DECODERS[name]
-    decode = getattr(codec, method)
-    good = codec.encode(name, GOOD_SIGNALS[name])
+    decode = getattr(CODEC, method)
+    good = CODEC.encode(name, GOOD_SIGNALS[name])
     assert decode(good) == tuple(GOOD_SIGNALS[name][n] for n in signal_names)
     short = can.Message(arbitration_id=good.arbitration_id, data=good.data[:8], is_extended_id=False, is_fd=True)
     extended = can.Message(arbitration_id=good.arbitration_id, data=good.data, is_extended_id=True, is_fd=True)
-    other = codec.encode("SYNC", {"SYNC_Counter": 1})
+    other = CODEC.encode("SYNC", {"SYNC_Counter": 1})
     for msg, reason in ((short, Reject.LENGTH), (extended, Reject.UNKNOWN_ID), (other, Reject.UNKNOWN_ID)):
         with pytest.raises(FrameRejected) as info:
             decode(msg)
         assert info.value.rejection.reason is reason
 
 
-@pytest.mark.parametrize("implementation", IMPLEMENTATIONS)
-def test_decode_sync_equals_cantools_and_rejects_with_the_general_reasons(implementation):
-    codec = codec_of(implementation)
-    message = codec.message("SYNC")
+def test_decode_sync_equals_cantools_and_rejects_with_the_general_reasons():
+    message = CODEC.message("SYNC")
     for counter in range(256):
-        msg = codec.encode("SYNC", {"SYNC_Counter": counter})
-        assert codec.decode_sync(msg) == message.decode(bytes(msg.data))["SYNC_Counter"] == counter
-    good = codec.encode_sync(7)
+        msg = CODEC.encode("SYNC", {"SYNC_Counter": counter})
+        assert CODEC.decode_sync(msg) == message.decode(bytes(msg.data))["SYNC_Counter"] == counter
+    good = CODEC.encode_sync(7)
     long = can.Message(arbitration_id=good.arbitration_id, data=bytes(good.data) + b"\0", is_extended_id=False,
                        is_fd=True)
     extended = can.Message(arbitration_id=good.arbitration_id, data=good.data, is_extended_id=True, is_fd=True)
     remote = can.Message(arbitration_id=good.arbitration_id, is_remote_frame=True, dlc=1, is_extended_id=False)
-    other = codec.encode_drive_feedback(1, 0.0, 0, 7, 0.0)
+    other = CODEC.encode_drive_feedback(1, 0.0, 0, 7, 0.0)
     for msg, reason in ((long, Reject.LENGTH), (extended, Reject.UNKNOWN_ID), (other, Reject.UNKNOWN_ID),
-                        (remote, codec.check(remote).reason)):
+                        (remote, CODEC.check(remote).reason)):
         with pytest.raises(FrameRejected) as info:
-            codec.decode_sync(msg)
+            CODEC.decode_sync(msg)
         assert info.value.rejection.reason is reason
 
 
-@pytest.mark.parametrize("implementation", IMPLEMENTATIONS)
 @settings(max_examples=500, deadline=None)
 @given(st.integers(0, 5), st.integers(0, 255), st.integers(0, 6000), st.integers(0, 6000), st.integers(0, 3000),
        st.integers(0, 6000), st.integers(0, 6000), st.integers(0, 3000))
-def test_encode_arc_command_equals_cantools(implementation, mode, alive, current, voltage, wire, c_current, c_voltage,
-                                            c_wire):
+def test_encode_arc_command_equals_cantools(mode, alive, current, voltage, wire, c_current, c_voltage, c_wire):
     """The fast ArcCommand encoder gives the generic (cantools strict) encoder's bytes, CRC included."""
-    codec = codec_of(implementation)
     values = (mode, alive, current / 10, voltage / 100, wire / 100, c_current / 10, c_voltage / 100, c_wire / 100)
     names = ("ArcCmd_Mode", "ArcCmd_Alive", "ArcCmd_Current", "ArcCmd_Voltage", "ArcCmd_WireFeed",
              "ArcCmd_CraterCurrent", "ArcCmd_CraterVoltage", "ArcCmd_CraterWireFeed")
-    message = codec.message("ArcCommand")
+    message = CODEC.message("ArcCommand")
     expected = with_valid_crc(message, message.encode({**dict(zip(names, values)), "ArcCmd_Crc": 0}, strict=True))
-    assert bytes(codec.encode_arc_command(*values).data) == expected
+    assert bytes(CODEC.encode_arc_command(*values).data) == expected
 
 
 @settings(max_examples=500, deadline=None)
 @given(st.integers(0, 7), st.integers(0, 255), st.integers(0, 1), st.integers(0, 1), st.integers(0, 1),
        st.integers(0, 255), st.integers(0, 10000), st.integers(0, 10000), st.integers(-3000, 3000),
        st.floats(-0.49, 0.49))
-@pytest.mark.parametrize("implementation", IMPLEMENTATIONS)
-def test_encode_wps_status_equals_cantools(implementation, state, counter, arc, stick, gas, fault, current, voltage,
-                                           wire, jitter):
+def test_encode_wps_status_equals_cantools(state, counter, arc, stick, gas, fault, current, voltage, wire, jitter):
     """The fast WpsStatus encoder gives cantools' strict encode's bytes, CRC included; the physical
     values are off the grid by up to half a step (the power source sends measured values)."""
-    codec = codec_of(implementation)
     values = (state, counter, arc, stick, gas, fault, min(max((current + jitter) / 10, 0.0), 1000.0),
               min(max((voltage + jitter) / 100, 0.0), 100.0), min(max((wire + jitter) / 100, -30.0), 30.0))
-    message = codec.message("WpsStatus")
+    message = CODEC.message("WpsStatus")
     fields = dict(zip(("Wps_State", "Wps_Counter", "Wps_ArcEstablished", "Wps_WireStick", "Wps_GasValve",
                        "Wps_Fault", "Wps_Current", "Wps_Voltage", "Wps_WireFeed"), values))
     expected = with_valid_crc(message, message.encode({**fields, "Wps_Crc": 0}, strict=True))
-    assert bytes(codec.encode_wps_status(*values).data) == expected
+    assert bytes(CODEC.encode_wps_status(*values).data) == expected
 
 
-@pytest.mark.parametrize("implementation", IMPLEMENTATIONS)
-def test_encode_arc_command_raises_cantools_error_out_of_range(implementation):
-    codec = codec_of(implementation)
+def test_encode_arc_command_raises_cantools_error_out_of_range():
     from cantools.database import EncodeError
     with pytest.raises(EncodeError):
-        codec.encode_arc_command(2, 0, 601.0, 22.0, 6.5, 120.0, 18.0, 4.0)
+        CODEC.encode_arc_command(2, 0, 601.0, 22.0, 6.5, 120.0, 18.0, 4.0)
 
 
 def test_memo_follows_the_payload_and_the_frame_kind():
@@ -273,10 +254,8 @@ def test_returned_signals_are_independent_copies():
     assert codec.decode(msg, decode_choices=False)[1] == {"SYNC_Counter": 9}
 
 
-@pytest.mark.parametrize("implementation", IMPLEMENTATIONS)
-def test_corrupted_setpoints_are_rejected_after_a_good_one(implementation):
-    with python_paths(implementation):
-        codec = CellCodec()
+def test_corrupted_setpoints_are_rejected_after_a_good_one():
+    codec = CellCodec()
     good = codec.encode_joint_setpoints([0.1] * 6, [15] * 6, 7)
     codec.decode_joint_setpoints(good)
     bad = bytearray(good.data)

@@ -1,10 +1,8 @@
-"""The C payload codec (``canbus._payload``) gives what the Python typed paths and cantools give.
+"""The typed payload codec (``canbus.packer.PayloadCodec``) gives what cantools gives.
 
 References: cantools' ``Message.decode`` with the receiver's rules read off
 the DBC (``reference_decode``: CRC, ranges, value tables) and its strict
-``Message.encode`` with the CRC filled in, and
-``canbus.packer.PythonPayloadCodec`` (the path used where the C is not
-built). Frames are random: payloads of every length near the message's,
+``Message.encode`` with the CRC filled in. Frames are random: payloads of every length near the message's,
 with and without a valid CRC, raw values across and beyond each signal's
 range, and frames that are not the message's data frame; values to pack
 are drawn across and beyond each signal's range, off the scale's grid.
@@ -12,22 +10,18 @@ are drawn across and beyond each signal's range, off the scale's grid.
 from __future__ import annotations
 
 import can
-import numpy as np
 import pytest
 from cantools.database import EncodeError
 from cantools.database.can import Message, Signal
 from cantools.database.conversion import BaseConversion, IdentityConversion
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from implementations import c_extension
 
 from canbus.crc import with_payload_crc
-from canbus.packer import PythonPayloadCodec, c_fields, c_payload_codec
+from canbus.packer import PayloadCodec, c_fields
 from test_can_fastpath import CODEC, reference_decode, with_valid_crc
 
-_payload = c_extension("canbus._payload")   # skips under WELDEMU_NO_C; an extension pip did not build fails
-
-C_MESSAGES = ["SYNC", "JointSetpoints", *(f"DriveFeedback{j}" for j in range(1, 7)), "WpsStatus", "ArcCommand"]
+TICK_MESSAGES = ["SYNC", "JointSetpoints", *(f"DriveFeedback{j}" for j in range(1, 7)), "WpsStatus", "ArcCommand"]
 
 
 def _signal(name, start, length, signed=False, scale=1, offset=0, low=None, high=None):
@@ -50,12 +44,6 @@ SYNTHETIC = {
         _signal("Offset", 24, 24, scale=1, offset=0.5, low=0.5, high=1e6),
     ]),
 }
-
-
-def _both(message, signal_names, crc):
-    c_codec = c_payload_codec(message, signal_names, crc)
-    assert isinstance(c_codec, _payload.PayloadCodec)
-    return c_codec, PythonPayloadCodec(message, signal_names, crc)
 
 
 def _payloads(message, data):
@@ -85,62 +73,60 @@ def _payloads(message, data):
     return with_valid_crc(message, payload) if data.draw(st.booleans()) else payload
 
 
-def _check(message, decoders, signal_names, payload):
-    c_decoder, python_decoder = decoders
+def _check(message, decoder, signal_names, payload):
     msg = can.Message(arbitration_id=message.frame_id, data=payload, is_extended_id=False, is_fd=True)
-    got, expected = c_decoder.values(msg), python_decoder.values(msg)
-    assert got == expected
-    assert [type(v) for v in got or ()] == [type(v) for v in expected or ()]
+    got = decoder.values(msg)
     if len(payload) != message.length:
         assert got is None
         return got
     reason, signals = reference_decode(message, payload)
-    assert got == (None if reason is not None else tuple(signals[n] for n in signal_names))
+    expected = None if reason is not None else tuple(signals[n] for n in signal_names)
+    assert got == expected
+    assert [type(v) for v in got or ()] == [type(v) for v in expected or ()]
     return got
 
 
-@pytest.mark.parametrize("name", C_MESSAGES)
+@pytest.mark.parametrize("name", TICK_MESSAGES)
 @settings(max_examples=400, deadline=None)
 @given(data=st.data())
-def test_c_decoder_equals_python_and_cantools_on_the_cells_messages(name, data):
+def test_decoder_equals_cantools_on_the_cells_messages(name, data):
     message = CODEC.message(name)
     names = data.draw(st.permutations([s.name for s in message.signals]))
     names = names[:data.draw(st.integers(1, len(names)))]
-    decoders = _both(message, names, CODEC.crc_field(name))
-    _check(message, decoders, names, _payloads(message, data))
+    _check(message, PayloadCodec(message, names, CODEC.crc_field(name)), names, _payloads(message, data))
 
 
 @pytest.mark.parametrize("name", sorted(SYNTHETIC))
 @settings(max_examples=600, deadline=None)
 @given(data=st.data())
-def test_c_decoder_equals_python_and_cantools_on_synthetic_layouts(name, data):
+def test_decoder_equals_cantools_on_synthetic_layouts(name, data):
     message = SYNTHETIC[name]
     names = [s.name for s in message.signals]
-    _check(message, _both(message, names, None), names, _payloads(message, data))
+    _check(message, PayloadCodec(message, names, None), names, _payloads(message, data))
 
 
 def test_the_checks_both_ways():
     """Each check accepts and refuses at least once over these frames, so none of them is idle."""
     message = CODEC.message("JointSetpoints")
     names = [s.name for s in message.signals]
-    decoders = _both(message, names, CODEC.crc_field("JointSetpoints"))
+    decoder = PayloadCodec(message, names, CODEC.crc_field("JointSetpoints"))
     good = bytes(CODEC.encode_joint_setpoints([0.1, -0.2, 0.3, -0.4, 0.5, -0.6], (3,) * 6, 42).data)
-    assert _check(message, decoders, names, good)[names.index("SP_Counter")] == 42
-    assert _check(message, decoders, names, good[:-1]) is None
+    assert _check(message, decoder, names, good)[names.index("SP_Counter")] == 42
+    assert _check(message, decoder, names, good[:-1]) is None
     flipped = bytearray(good)
     flipped[5] ^= 0x10
-    assert _check(message, decoders, names, bytes(flipped)) is None                      # CRC
+    assert _check(message, decoder, names, bytes(flipped)) is None                      # CRC
     past = bytearray(good)
     past[0:4] = (12_566_371 + 1).to_bytes(4, "little")                                   # SP_J1 past its range
-    assert _check(message, decoders, names, with_valid_crc(message, bytes(past))) is None
+    assert _check(message, decoder, names, with_valid_crc(message, bytes(past))) is None
     narrow = SYNTHETIC["narrow"]
     at_limit = narrow.encode({"Flag": 1, "Pos": 2.5, "Level": 100, "Trim": -300, "Count": 4_000_000_000})
     narrow_names = [s.name for s in narrow.signals]
-    narrow_decoders = _both(narrow, narrow_names, None)
-    assert _check(narrow, narrow_decoders, narrow_names, at_limit) == (1, 2.5, 100, -300.0, 4_000_000_000)
+    narrow_decoder = PayloadCodec(narrow, narrow_names, None)
+    assert _check(narrow, narrow_decoder, narrow_names, at_limit) == (1, 2.5, 100, -300.0, 4_000_000_000)
     beyond = bytearray(at_limit)
     beyond[8:12] = (4_000_000_001).to_bytes(4, "little")
-    assert _check(narrow, narrow_decoders, narrow_names, bytes(beyond)) is None
+    assert _check(narrow, narrow_decoder, narrow_names, bytes(beyond)) is None
 
 
 @pytest.mark.parametrize("change", [dict(arbitration_id=0x7FF), dict(is_extended_id=True),
@@ -148,15 +134,15 @@ def test_the_checks_both_ways():
 def test_only_the_messages_data_frame_is_decoded(change):
     good = CODEC.encode_drive_feedback(2, 0.25, 0x1237, 9, 0.001)
     message = CODEC.message("DriveFeedback2")
-    c_decoder, python_decoder = _both(message, [s.name for s in message.signals], None)
-    assert c_decoder.values(good) == python_decoder.values(good) == (0.25, 0x1237, 9, 0.001)
+    decoder = PayloadCodec(message, [s.name for s in message.signals], None)
+    assert decoder.values(good) == (0.25, 0x1237, 9, 0.001)
     other = can.Message(arbitration_id=good.arbitration_id, data=good.data, is_extended_id=False, is_fd=True)
     for attribute, value in change.items():
         setattr(other, attribute, value)
-    assert c_decoder.values(other) is None and python_decoder.values(other) is None
+    assert decoder.values(other) is None
 
 
-def test_c_fields_refuses_what_the_core_cannot_decode():
+def test_c_fields_refuses_what_the_drive_banks_core_cannot_decode():
     wide = Message(0x303, "Wide", 8, [_signal("Wide", 0, 33)])
     big_endian = Message(0x304, "Big", 2, [Signal("B", 7, 16, byte_order="big_endian")])
     floating = Message(0x305, "Float", 4, [Signal("F", 0, 32, conversion=BaseConversion.factory(is_float=True))])
@@ -165,19 +151,13 @@ def test_c_fields_refuses_what_the_core_cannot_decode():
     long_table = Message(0x307, "LongTable", 1, [Signal("T", 0, 8, conversion=BaseConversion.factory(
         scale=1, offset=0, choices={k: f"V{k}" for k in range(33)}, is_float=False))])
     for message in (wide, big_endian, floating, scaled_table, long_table):
-        assert c_fields(message) is None and c_payload_codec(message, [message.signals[0].name], None) is None
-    assert all(c_fields(CODEC.message(name)) is not None for name in C_MESSAGES)
+        assert c_fields(message) is None
+    assert all(c_fields(CODEC.message(name)) is not None for name in TICK_MESSAGES)
 
 
-def test_the_codec_refuses_an_unknown_signal_or_an_inconsistent_layout():
-    message = CODEC.message("SYNC")
+def test_the_codec_refuses_an_unknown_signal():
     with pytest.raises(ValueError, match="no signal"):
-        c_payload_codec(message, ["Nope"], None)
-    fields = c_fields(message)
-    with pytest.raises(ValueError):
-        _payload.PayloadCodec(message.frame_id, message.length, 0, 3, 0, fields, (0,))   # CRC past the end
-    with pytest.raises(ValueError):
-        _payload.PayloadCodec(message.frame_id, message.length, 0, 0, 0, fields, (len(fields),))
+        PayloadCodec(CODEC.message("SYNC"), ["Nope"], None)
 
 
 def _physical(signal, data, beyond: bool):
@@ -198,7 +178,7 @@ def _physical(signal, data, beyond: bool):
 
 
 def _check_pack(message, names, crc, data):
-    c_codec, python_codec = _both(message, names, crc)
+    codec = PayloadCodec(message, names, crc)
     beyond = data.draw(st.integers(-1, len(names) - 1))          # one value past its range, or none
     values = tuple(_physical(message.get_signal_by_name(n), data, k == beyond) for k, n in enumerate(names))
     signals = {s.name: 0 for s in message.signals} | dict(zip(names, values))
@@ -209,19 +189,17 @@ def _check_pack(message, names, crc, data):
         expected = None
     if expected is None:
         with pytest.raises(EncodeError):
-            python_codec.pack(values)
-        assert c_codec.pack(values) is None
+            codec.pack(values)
         return
     if crc is not None:
         expected = with_payload_crc(message.frame_id, expected, crc)
-    assert python_codec.pack(values) == expected
-    assert c_codec.pack(values) == expected
+    assert codec.pack(values) == expected
 
 
-@pytest.mark.parametrize("name", C_MESSAGES)
+@pytest.mark.parametrize("name", TICK_MESSAGES)
 @settings(max_examples=400, deadline=None)
 @given(data=st.data())
-def test_c_pack_equals_python_and_cantools_on_the_cells_messages(name, data):
+def test_pack_equals_cantools_on_the_cells_messages(name, data):
     message = CODEC.message(name)
     names = [s.name for s in message.signals if not s.name.endswith("_Crc")]
     names = data.draw(st.permutations(names))
@@ -231,47 +209,24 @@ def test_c_pack_equals_python_and_cantools_on_the_cells_messages(name, data):
 @pytest.mark.parametrize("name", sorted(SYNTHETIC))
 @settings(max_examples=600, deadline=None)
 @given(data=st.data())
-def test_c_pack_equals_python_and_cantools_on_synthetic_layouts(name, data):
+def test_pack_equals_cantools_on_synthetic_layouts(name, data):
     message = SYNTHETIC[name]
     _check_pack(message, [s.name for s in message.signals], None, data)
-
-
-def test_c_pack_rounds_half_to_even_as_python():
-    message = SYNTHETIC["narrow"]
-    names = ["Trim"]                        # scale 0.5, offset -1: raw = (v + 1) / 0.5
-    c_codec, python_codec = _both(message, names, None)
-    for value in (-0.75, -0.25, 0.25, 0.75, 1.25):     # raw 0.5, 1.5, 2.5, 3.5, 4.5: half-way every time
-        assert c_codec.pack((value,)) == python_codec.pack((value,))
-
-
-def test_c_pack_leaves_anything_but_plain_numbers_to_python():
-    message = CODEC.message("SYNC")
-    c_codec, python_codec = _both(message, ["SYNC_Counter"], None)
-    assert c_codec.pack((7,)) == python_codec.pack((7,)) == bytes([7])
-    for value in (True, np.int64(7), "7", 7.0 + 0j, 2 ** 70):
-        assert c_codec.pack((value,)) is None
-    with pytest.raises(ValueError, match="1 values expected"):
-        c_codec.pack((1, 2))
-    open_range = SYNTHETIC["open"]                    # "Raw" has no DBC range: only the field limits it
-    c_open, python_open = _both(open_range, ["Raw", "Offset"], None)
-    assert c_open.pack((-1, 1.0)) == python_open.pack((-1, 1.0))
-    assert c_open.pack((2 ** 70, 1.0)) is None        # past a double's exact integers: Python's ints decide
 
 
 def test_a_value_rounding_into_the_value_table_skips_the_range_check_as_in_cantools():
     message = CODEC.message("WpsStatus")
     names = [s.name for s in message.signals if not s.name.endswith("_Crc")]
-    c_codec, python_codec = _both(message, names, CODEC.crc_field("WpsStatus"))
+    codec = PayloadCodec(message, names, CODEC.crc_field("WpsStatus"))
     base = {name: 0 for name in names}
     for state, accepted in ((-0.3, True), (-0.7, False), (7.4, True), (float("inf"), False)):
         values = tuple((base | {"Wps_State": state})[name] for name in names)
         if accepted:        # raw 0 / 7: in the table, so cantools takes it though it is outside [0, 7]
             expected = with_payload_crc(message.frame_id, message.encode(
                 dict(zip(names, values)) | {"Wps_Crc": 0}, strict=True), CODEC.crc_field("WpsStatus"))
-            assert c_codec.pack(values) == python_codec.pack(values) == expected
+            assert codec.pack(values) == expected
         else:
             with pytest.raises((EncodeError, OverflowError)):     # cantools fails rounding infinity
                 message.encode(dict(zip(names, values)) | {"Wps_Crc": 0}, strict=True)
             with pytest.raises(EncodeError):
-                python_codec.pack(values)
-            assert c_codec.pack(values) is None
+                codec.pack(values)

@@ -19,7 +19,7 @@ import struct
 import sys
 
 import pytest
-from implementations import c_extension
+from implementations import DRIVE_BANK, c_extension
 
 from canbus.bus import open_bus
 from canbus.codec import CellCodec, FrameRejected, fd_frame
@@ -32,7 +32,7 @@ from canbus.nodes.servo import ServoLimits
 
 if sys.implementation.name != "cpython":
     pytest.skip("the C bank uses CPython's C API (setup.py builds it on CPython only)", allow_module_level=True)
-c_extension("canbus.nodes._drive_bank")    # skips under WELDEMU_NO_C; an extension pip did not build fails
+c_extension(DRIVE_BANK)    # skips where WELDEMU_NO_C turns it off; an extension pip did not build fails
 
 CODEC = CellCodec()
 CYCLE_S = 0.001

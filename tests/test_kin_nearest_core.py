@@ -29,7 +29,7 @@ from firmware_py.transforms import pose_mm_deg
 
 if sys.implementation.name != "cpython":
     pytest.skip("the C core uses CPython's C API (setup.py builds it on CPython only)", allow_module_level=True)
-_nearest_core = c_extension("firmware_py.kinematics._nearest_core")    # skips under WELDEMU_NO_C; unbuilt fails
+_nearest_core = c_extension("firmware_py.kinematics._nearest_core")    # skips where WELDEMU_NO_C turns it off
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 TOOLED = ROBOT.with_tool(pose_mm_deg([10.0, -5.0, 80.0], [0.0, 30.0, 5.0]))

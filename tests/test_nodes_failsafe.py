@@ -25,7 +25,7 @@ from pathlib import Path
 import can
 import cantools
 import pytest
-from implementations import requires_c
+from implementations import DRIVE_BANK, requires_c
 
 from canbus import ids
 from canbus.bus import open_bus
@@ -230,7 +230,7 @@ class BankTwin:
             runner.bus.shutdown()
 
 
-@requires_c
+@requires_c(DRIVE_BANK)
 def test_a_position_the_servo_reaches_beyond_the_field_faults_with_and_without_the_bank():
     # Position limits wider than the field (a drive configured so), joint 1 driven at 2 rad/s into the
     # field's limit: the axis overshoots it while braking, the bank hands over, both report the same.

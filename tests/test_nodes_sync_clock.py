@@ -16,7 +16,7 @@ import threading
 
 import can
 import pytest
-from implementations import IMPLEMENTATIONS
+from implementations import DRIVE_BANK, implementations
 
 from canbus import ids
 from canbus.bus import open_bus
@@ -171,7 +171,7 @@ def test_frames_after_a_sync_wait_for_the_next_one():
     assert preflow and preflow[0] == GAS_FROM_TICK + 2
 
 
-@pytest.mark.parametrize("implementation", IMPLEMENTATIONS)
+@pytest.mark.parametrize("implementation", implementations(DRIVE_BANK))
 def test_feedback_goes_out_last_in_every_step_bank_or_python_drives(implementation, monkeypatch):
     if implementation == "python":      # no C drive bank: the Python drives answer every SYNC
         monkeypatch.setattr(bank_module, "_drive_bank", None)

@@ -18,7 +18,7 @@
  * tests/test_drive_bank.py compares it with DriveNode frame by frame.
  *
  * setpoints_payload() takes the JointSetpoints payload itself, checked and
- * decoded as the codec's receivers do (decode_payload in ../_payload.h:
+ * decoded as the codec's receivers do (decode_payload in _payload.h:
  * length, E2E CRC, every signal's range); any doubt and it returns False
  * without a change, and the caller takes the codec's path, which names the
  * reason. tests/test_drive_bank.py checks it against that path on valid,
@@ -29,7 +29,7 @@
 #include <math.h>
 #include <stdint.h>
 
-#include "../_payload.h"
+#include "_payload.h"
 
 #ifdef __FAST_MATH__
 #error "-ffast-math breaks the bit-for-bit equality with the Python reference"

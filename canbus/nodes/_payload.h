@@ -1,4 +1,4 @@
-/* Payload checks and decoding shared by the C fast paths (canbus/_payload.c, canbus/nodes/_drive_bank.c).
+/* The drive bank's payload checks and decoding (canbus/nodes/_drive_bank.c).
  *
  * A Layout is a DBC message whose signals are all little-endian integers of
  * at most 32 bits with a linear or identity conversion, value tables only on
@@ -16,10 +16,9 @@
  *     slack) or, for a signal with a value table, is one of its raw values:
  *     the checks canbus.packer.TupleUnpacker makes.
  *
- * encode_payload() is the other way, canbus.packer.LinearPacker's pack and the
- * codec's CRC fill-in.  The doubles are those of Python's int * float +
- * float and round((v - offset) / scale): (double)raw is exact for 32 bits and
- * the files are built without FMA contraction.
+ * raw_field() is canbus.packer.LinearPacker's rounding.  The doubles are those
+ * of Python's int * float + float and round((v - offset) / scale): (double)raw
+ * is exact for 32 bits and the files are built without FMA contraction.
  */
 #ifndef WELDEMU_PAYLOAD_H
 #define WELDEMU_PAYLOAD_H
@@ -184,57 +183,6 @@ static inline int decode_payload(const Layout *layout, const unsigned char *data
         value[k] = f->scaled ? (double)raw[k] * f->scale + f->offset : (double)raw[k];
         if (!field_accepted(f, value[k], raw[k])) {
             return 0;
-        }
-    }
-    return 1;
-}
-
-/* Whether an unscaled value of a field with a value table rounds to one of its raw values (cantools'
- * strict encode then skips the range check). */
-static inline int in_table(const Field *f, double value)
-{
-    if (!f->choices || !isfinite(value)) {
-        return 0;
-    }
-    double raw = nearbyint(value);
-    for (int i = 0; i < f->choices; i++) {
-        if ((double)f->choice[i] == raw) {
-            return 1;
-        }
-    }
-    return 0;
-}
-
-/* 1 with the payload of ``value`` in ``out`` (layout->length bytes), as LinearPacker packs it and the
- * codec fills in the CRC: each field k with given[k] from value[k] (range-checked as LinearPacker
- * does: in range, or rounding to a value of its table), the others 0, then the CRC field; 0 (``out``
- * undefined) when a value is outside its range. */
-static inline int encode_payload(const Layout *layout, const double *value, const unsigned char *given, unsigned char *out)
-{
-    memset(out, 0, (size_t)layout->length);
-    for (int k = 0; k < layout->fields; k++) {
-        if (!given[k]) {
-            continue;
-        }
-        const Field *f = &layout->field[k];
-        double scaled = f->scaled ? (value[k] - f->offset) / f->scale : value[k];
-        if (!(f->lo <= value[k] && value[k] <= f->hi) && !in_table(f, scaled)) {
-            return 0;
-        }
-        if (!(fabs(scaled) < 0x1p62)) {      /* a DBC range wider than any field: leave it to Python's ints */
-            return 0;
-        }
-        uint64_t raw = (uint64_t)(int64_t)nearbyint(scaled) & ((UINT64_C(1) << f->length) - 1);
-        uint64_t word = raw << (f->start % 8);
-        for (int i = f->start / 8; word; i++, word >>= 8) {
-            out[i] |= (unsigned char)(word & 0xFF);
-        }
-    }
-    if (layout->crc_stop > layout->crc_start) {
-        unsigned crc = crc_hqx(out, layout->crc_start, layout->crc_seed);
-        crc = crc_hqx(out + layout->crc_stop, layout->length - layout->crc_stop, crc);
-        for (Py_ssize_t i = layout->crc_start; i < layout->crc_stop; i++, crc >>= 8) {
-            out[i] = (unsigned char)(crc & 0xFF);
         }
     }
     return 1;
