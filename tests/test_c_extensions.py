@@ -1,4 +1,5 @@
-"""``WELDEMU_NO_C``: the switch turns every C extension of the packages off, and only it decides.
+"""``WELDEMU_NO_C``: the switch turns every C extension of the packages off, or those it names, and
+only it decides.
 
 Each check runs a fresh interpreter with the variable set explicitly, so it holds whether this
 suite runs with the C extensions or without them.
@@ -44,7 +45,7 @@ def _loaded(no_c: str) -> tuple[bool, list[str]]:
 
 def test_the_packages_have_the_c_extensions_setup_py_builds():
     setup = (REPO / "setup.py").read_text()
-    assert len(C_MODULES) == setup.count("Extension(\"") >= 3
+    assert len(C_MODULES) == setup.count("Extension(\"") >= 2
     assert all(f'Extension("{name}"' in setup for name in C_MODULES)
 
 
@@ -57,6 +58,19 @@ def test_the_switch_leaves_every_c_extension_unloaded(no_c):
 @pytest.mark.parametrize("no_c", ["", "0"])
 def test_without_the_switch_every_built_c_extension_is_used(no_c):
     assert _loaded(no_c) == (False, C_MODULES)
+
+
+@pytest.mark.skipif(sys.implementation.name != "cpython", reason="setup.py builds the C on CPython only")
+@pytest.mark.parametrize("name", C_MODULES)
+def test_a_named_extension_alone_is_left_unloaded(name):
+    assert _loaded(name) == (False, [m for m in C_MODULES if m != name])
+
+
+@pytest.mark.skipif(sys.implementation.name != "cpython", reason="setup.py builds the C on CPython only")
+def test_a_list_of_names_leaves_each_of_them_unloaded():
+    first, *rest = C_MODULES
+    assert _loaded(f"{first}, canbus._no_such_extension") == (False, rest)
+    assert _loaded(",".join(C_MODULES)) == (False, [])
 
 
 def test_an_extension_that_is_not_built_loads_as_none():

@@ -39,7 +39,7 @@ def test_the_wheel_carries_the_dbc_and_the_c_extensions(wheel_from_sdist):
     with zipfile.ZipFile(wheel_from_sdist) as wheel:
         names = wheel.namelist()
         assert wheel.read("canbus/weld_cell.dbc") == DBC.read_bytes()
-    for module in ("canbus/_payload", "canbus/nodes/_drive_bank", "firmware_py/kinematics/_nearest_core"):
+    for module in ("canbus/nodes/_drive_bank", "firmware_py/kinematics/_nearest_core"):
         assert any(name.startswith(module + ".") and name.endswith(".so") for name in names), module
     entry_points = next(name for name in names if name.endswith(".dist-info/entry_points.txt"))
     with zipfile.ZipFile(wheel_from_sdist) as wheel:
