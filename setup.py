@@ -4,8 +4,9 @@
 * canbus/nodes/_drive_bank.c (and its _payload.h): the emulated drives' steady state in lockstep
   (reference: canbus/nodes/drive.py and servo.py, through canbus/nodes/bank.py).
 
-Each stays because a benchmark shows it is needed (docs/run_speed.md, "Which C stays"): without
-it the loop costs more than 5 % over the previous landing's instructions per tick.
+Each stays because the loop needs it (docs/run_speed.md, "Which C stays"): with both, 460 k
+instructions per tick; without the IK core 557 k, without the drive bank 786 k, over the limit of
+545 k (the previous landing's 519 k plus 5 %).
 
 The cell's DBC is the checkout's dbc/weld_cell.dbc (the contract, at the top level); build_py
 copies it into the canbus package, so that wheels and installs from the sdist carry it
