@@ -10,9 +10,9 @@ turns off:
   them, so a checkout with the C built runs exactly the pure-Python install --
   how the unit suite tests that install as a whole (tools/test_all.sh runs it
   once more with the switch on);
-* ``WELDEMU_NO_C=canbus._payload,canbus.nodes._drive_bank``: the extensions
-  named (dotted module names, comma-separated), to measure or test what one
-  costs; a name that matches no extension turns nothing off;
+* ``WELDEMU_NO_C=canbus.nodes._drive_bank``: the extensions named (dotted
+  module names, comma-separated), to measure or test what one is worth
+  (docs/run_speed.md); a name that matches no extension turns nothing off;
 * unset, empty or ``0``: none.
 
 The variable is read once, when this module is first imported.
