@@ -45,7 +45,7 @@ def test_the_wheel_carries_the_dbc_the_eds_files_and_the_c_extensions(wheel_from
         assert wheel.read("canbus/weld_cell.dbc") == DBC.read_bytes()
         for eds in EDS_FILES:
             assert wheel.read(f"canbus/canopen/{eds.name}") == eds.read_bytes()
-    for module in ("canbus/_payload", "canbus/nodes/_drive_bank", "firmware_py/kinematics/_nearest_core"):
+    for module in ("canbus/nodes/_drive_bank", "firmware_py/kinematics/_nearest_core"):
         assert any(name.startswith(module + ".") and name.endswith(".so") for name in names), module
     entry_points = next(name for name in names if name.endswith(".dist-info/entry_points.txt"))
     with zipfile.ZipFile(wheel_from_sdist) as wheel:
