@@ -85,11 +85,14 @@ EMCY_VELOCITY_LIMIT = 0x8400
 EMCY_FOLLOWING_ERROR = 0x8611
 EMCY_POSITION_LIMIT = 0x8612
 EMCY_SYNC_TIMEOUT = 0xFF01
+#: CiA 301 communication error: the CANopen drive's SYNC loss (0x1006), where the FD drive sends 0xFF01.
+EMCY_SYNC_LOST = 0x8100
 
 _REGISTER = {
     EMCY_HEARTBEAT_LOST: ERR_GENERIC | ERR_COMMUNICATION,
     EMCY_RPDO_TIMEOUT: ERR_GENERIC | ERR_COMMUNICATION,
     EMCY_SYNC_TIMEOUT: ERR_GENERIC | ERR_COMMUNICATION | ERR_MANUFACTURER,
+    EMCY_SYNC_LOST: ERR_GENERIC | ERR_COMMUNICATION,
     EMCY_VELOCITY_LIMIT: ERR_GENERIC | ERR_DEVICE_PROFILE,
     EMCY_FOLLOWING_ERROR: ERR_GENERIC | ERR_DEVICE_PROFILE,
     EMCY_POSITION_LIMIT: ERR_GENERIC | ERR_DEVICE_PROFILE,
@@ -140,7 +143,104 @@ def _urad(value_rad: float) -> int:
     return int(round(value_rad * 1e6)) & 0xFFFFFFFF
 
 
-class DriveNode(CanNode):
+class CspAxis:
+    """The cyclic-synchronous-position behaviour of one axis, whatever the wire (the FD
+    ``DriveNode`` and ``canbus.canopen.drive.CanopenDrive``): statusword, errors and their
+    EMCY bookkeeping, the per-SYNC checks (step 3 of the module docstring) and servo step (step 5).
+
+    The class using it provides ``config``, ``machine``, ``servo``, ``target_rad``,
+    ``_target_prev_rad``, ``_warning``, ``_fe_count``, ``_jump_max_rad``, ``_quick_stop_rad_s2``,
+    ``_active_errors``, ``_model_s`` and ``_emcy(code, register, info)`` (its wire format).
+    """
+
+    __slots__ = ()
+
+    def statusword(self) -> int:
+        """Statusword (object 0x6041) of the present state, as sent at the last SYNC."""
+        state = self.machine.state
+        word = _STATE_WORD[state] | _REMOTE
+        if self._warning:
+            word |= _WARNING
+        if self._fe_count:
+            word |= _FOLLOWING_ERROR
+        if state is OPERATION_ENABLED:
+            word |= _DRIVE_FOLLOWS_COMMAND
+            if abs(self.target_rad - self.servo.position_rad) <= self.config.target_window_rad:
+                word |= _TARGET_REACHED
+        elif state is QUICK_STOP_ACTIVE and self.servo.stationary:
+            word |= _TARGET_REACHED
+        return word
+
+    # -- errors ------------------------------------------------------------
+    def _raise(self, code: int, value_rad: float = 0.0, counter: int = 0) -> None:
+        if code in self._active_errors:
+            return
+        self._active_errors.add(code)
+        self._emcy(code, _REGISTER[code], _urad(value_rad) | (counter & 0xFF) << 32)
+
+    def _clear(self, codes: Iterable[int]) -> None:
+        cleared = self._active_errors.intersection(codes)
+        if cleared:
+            self._active_errors.difference_update(cleared)
+            register = 0
+            for code in self._active_errors:
+                register |= _REGISTER[code]
+            self._emcy(EMCY_NO_ERROR, register)
+
+    def _fault(self, code: int, value_rad: float = 0.0, counter: int = 0) -> None:
+        self._raise(code, value_rad, counter)
+        self.machine.fault()
+
+    def _apply_ctrl(self, ctrl: int) -> None:
+        """Evaluate control bits ``ctrl`` (``canbus.ids.Ctrl``); a fault reset clears the faults' EMCYs."""
+        before = self.machine.state
+        after = self.machine.apply(ctrl)
+        if before is FAULT and after is not before:
+            self._clear((EMCY_FOLLOWING_ERROR, EMCY_POSITION_LIMIT, EMCY_VELOCITY_LIMIT))
+
+    def _check(self, counter: int) -> None:
+        if self.machine.state is not OPERATION_ENABLED:
+            self._fe_count = 0
+            return
+        cfg = self.config
+        target = self.target_rad
+        if not cfg.position_min_rad <= target <= cfg.position_max_rad:
+            self._fault(EMCY_POSITION_LIMIT, target, counter)
+            return
+        jump = target - self._target_prev_rad
+        if abs(jump) > self._jump_max_rad:
+            self._fault(EMCY_VELOCITY_LIMIT, jump, counter)
+            return
+        error = target - self.servo.position_rad
+        self._fe_count = self._fe_count + 1 if abs(error) > cfg.following_error_window_rad else 0
+        if self._fe_count >= cfg.following_error_cycles:
+            self._fault(EMCY_FOLLOWING_ERROR, error, counter)
+
+    def _step(self) -> None:
+        state = self.machine.state
+        servo = self.servo
+        if state is OPERATION_ENABLED:
+            target = self.target_rad
+            servo.step(target, (target - self._target_prev_rad) / self.config.cycle_s)
+            self._target_prev_rad = target
+            return
+        if state in BRAKING_STATES:
+            servo.brake(self._quick_stop_rad_s2)
+            if servo.stationary:
+                self.machine.stopped()
+        else:
+            servo.hold()
+        # Not following: the next enable starts from where the axis is.
+        self._target_prev_rad = servo.position_rad
+
+    def _free_run(self, now_s: float) -> None:
+        """Brake on the drive's own clock while no SYNC arrives."""
+        while self.machine.state in BRAKING_STATES and reached(now_s, self._model_s + self.config.cycle_s):
+            self._model_s += self.config.cycle_s
+            self._step()
+
+
+class DriveNode(CspAxis, CanNode):
     """The emulated drive of ``joint`` (1..6); see the module docstring."""
 
     __slots__ = ("joint", "config", "_index", "_jump_max_rad", "_quick_stop_rad_s2", "_initial_position_rad",
@@ -216,42 +316,6 @@ class DriveNode(CanNode):
         """True (model) position of the axis, without injected bias or noise."""
         return self.servo.position_rad
 
-    def statusword(self) -> int:
-        """Statusword (object 0x6041) of the present state, as sent at the last SYNC."""
-        state = self.machine.state
-        word = _STATE_WORD[state] | _REMOTE
-        if self._warning:
-            word |= _WARNING
-        if self._fe_count:
-            word |= _FOLLOWING_ERROR
-        if state is OPERATION_ENABLED:
-            word |= _DRIVE_FOLLOWS_COMMAND
-            if abs(self.target_rad - self.servo.position_rad) <= self.config.target_window_rad:
-                word |= _TARGET_REACHED
-        elif state is QUICK_STOP_ACTIVE and self.servo.stationary:
-            word |= _TARGET_REACHED
-        return word
-
-    # -- errors ------------------------------------------------------------
-    def _raise(self, code: int, value_rad: float = 0.0, counter: int = 0) -> None:
-        if code in self._active_errors:
-            return
-        self._active_errors.add(code)
-        self._emcy(code, _REGISTER[code], _urad(value_rad) | (counter & 0xFF) << 32)
-
-    def _clear(self, codes: Iterable[int]) -> None:
-        cleared = self._active_errors.intersection(codes)
-        if cleared:
-            self._active_errors.difference_update(cleared)
-            register = 0
-            for code in self._active_errors:
-                register |= _REGISTER[code]
-            self._emcy(EMCY_NO_ERROR, register)
-
-    def _fault(self, code: int, value_rad: float = 0.0, counter: int = 0) -> None:
-        self._raise(code, value_rad, counter)
-        self.machine.fault()
-
     # -- frames ------------------------------------------------------------
     def _frozen(self, now_s: float) -> bool:
         """Whether a ``freeze`` injection acts (callers test ``self._freeze`` first: usually empty)."""
@@ -311,28 +375,7 @@ class DriveNode(CanNode):
         self._setpoint_due_s = due_s(now_s + self.config.setpoint_timeout_s)
         if self._active_errors:
             self._clear((EMCY_RPDO_TIMEOUT,))
-        before = self.machine.state
-        after = self.machine.apply(ctrl)
-        if before is FAULT and after is not before:
-            self._clear((EMCY_FOLLOWING_ERROR, EMCY_POSITION_LIMIT, EMCY_VELOCITY_LIMIT))
-
-    def _check(self, counter: int) -> None:
-        if self.machine.state is not OPERATION_ENABLED:
-            self._fe_count = 0
-            return
-        cfg = self.config
-        target = self.target_rad
-        if not cfg.position_min_rad <= target <= cfg.position_max_rad:
-            self._fault(EMCY_POSITION_LIMIT, target, counter)
-            return
-        jump = target - self._target_prev_rad
-        if abs(jump) > self._jump_max_rad:
-            self._fault(EMCY_VELOCITY_LIMIT, jump, counter)
-            return
-        error = target - self.servo.position_rad
-        self._fe_count = self._fe_count + 1 if abs(error) > cfg.following_error_window_rad else 0
-        if self._fe_count >= cfg.following_error_cycles:
-            self._fault(EMCY_FOLLOWING_ERROR, error, counter)
+        self._apply_ctrl(ctrl)
 
     def _answer(self, counter: int, now_s: float) -> None:
         position = self.servo.position_rad
@@ -358,23 +401,6 @@ class DriveNode(CanNode):
         info_rad = reported_rad if abs(reported_rad) <= _EMCY_INFO_MAX_RAD else saturated
         self._fault(EMCY_POSITION_LIMIT, info_rad, counter)
         return saturated
-
-    def _step(self) -> None:
-        state = self.machine.state
-        servo = self.servo
-        if state is OPERATION_ENABLED:
-            target = self.target_rad
-            servo.step(target, (target - self._target_prev_rad) / self.config.cycle_s)
-            self._target_prev_rad = target
-            return
-        if state in BRAKING_STATES:
-            servo.brake(self._quick_stop_rad_s2)
-            if servo.stationary:
-                self.machine.stopped()
-        else:
-            servo.hold()
-        # Not following: the next enable starts from where the axis is.
-        self._target_prev_rad = servo.position_rad
 
     # -- the lockstep runner's drive bank (canbus.nodes.bank) ----------------
     def bank_state(self) -> tuple | None:
@@ -437,12 +463,6 @@ class DriveNode(CanNode):
             self._fault(EMCY_HEARTBEAT_LOST)
         if self.machine.state in BRAKING_STATES and now_s >= self._sync_due_s:
             self._free_run(now_s)
-
-    def _free_run(self, now_s: float) -> None:
-        """Brake on the drive's own clock while no SYNC arrives."""
-        while self.machine.state in BRAKING_STATES and reached(now_s, self._model_s + self.config.cycle_s):
-            self._model_s += self.config.cycle_s
-            self._step()
 
     def _left_operational(self, now_s: float) -> None:
         self.machine.quick_stop()
