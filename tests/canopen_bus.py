@@ -3,12 +3,13 @@
 ``served(nodes)`` runs a thread that hands every frame to the nodes and sends
 what they return from ``poll``; ``master(channel)`` is a connected
 ``canopen.Network``. The channel name is unique per use, so tests never hear
-each other.
+each other. ``frame``, ``nmt_frame``, ``sdo_download``: CiA 301 frames for tests on emulated time.
 """
 from __future__ import annotations
 
 import contextlib
 import itertools
+import struct
 import threading
 import time
 from collections.abc import Iterator
@@ -17,6 +18,21 @@ import can
 import canopen
 
 _channels = itertools.count()
+
+
+def frame(can_id: int, data: bytes) -> can.Message:
+    return can.Message(arbitration_id=can_id, data=data, is_extended_id=False)
+
+
+def nmt_frame(command: int, node_id: int) -> can.Message:
+    return frame(0x000, bytes([command, node_id]))
+
+
+def sdo_download(node_id: int, index: int, sub: int, fmt: str, value: int) -> can.Message:
+    """An expedited SDO download request (CiA 301: 0x23 | unused bytes << 2) of ``value`` packed as ``fmt``."""
+    data = struct.pack("<" + fmt, value)
+    return frame(0x600 + node_id, bytes([0x23 | (4 - len(data)) << 2]) + struct.pack("<HB", index, sub)
+                 + data.ljust(4, b"\x00"))
 
 
 def new_channel() -> str:

@@ -10,24 +10,18 @@ import pytest
 
 from canbus.canopen.drive import CanopenDrive
 from canbus.canopen.eds import DRIVE_EDS, eds_path
-from canopen_bus import master, new_channel, served
+from canopen_bus import frame, master, new_channel, nmt_frame, sdo_download, served
 
 NODE_ID = 2
-SYNC = can.Message(arbitration_id=0x080, data=b"", is_extended_id=False)
-
-
-def frame(can_id: int, data: bytes) -> can.Message:
-    return can.Message(arbitration_id=can_id, data=data, is_extended_id=False)
+SYNC = frame(0x080, b"")
 
 
 def nmt(command: int) -> can.Message:
-    return frame(0x000, bytes([command, NODE_ID]))
+    return nmt_frame(command, NODE_ID)
 
 
 def sdo_write(index: int, sub: int, fmt: str, value: int) -> can.Message:
-    data = struct.pack("<" + fmt, value)
-    return frame(0x600 + NODE_ID, bytes([0x23 | (4 - len(data)) << 2]) + struct.pack("<HB", index, sub)
-                 + data.ljust(4, b"\x00"))
+    return sdo_download(NODE_ID, index, sub, fmt, value)
 
 
 def pdos(drive: CanopenDrive, msg: can.Message, now_s: float = 0.01) -> list[can.Message]:
@@ -125,4 +119,9 @@ def test_canopen_master_drives_the_state_machine_by_pdo():
                     deadline -= 1
                 assert node.tpdo[1]["Statusword"].raw & 0x6F == state_bits
             assert node.sdo[0x607A].raw == -1234
-            assert node.tpdo[1]["Position actual value"].raw == node.sdo[0x6064].raw
+            # 0x6064 read between two SYNCs is the position the next SYNC's TPDO carries
+            position = node.sdo[0x6064].raw
+            node.rpdo[1].transmit()
+            network.sync.transmit()
+            node.tpdo[1].wait_for_reception(2.0)
+            assert node.tpdo[1]["Position actual value"].raw == position

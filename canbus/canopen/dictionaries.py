@@ -146,7 +146,7 @@ def drive_dictionary(config: DriveConfig | None = None) -> ObjectDictionary:
         var(0x6085, "Quick stop deceleration", U32, RW, _urad(cfg.quick_stop_rad_s2), low=1,
             description="urad/s^2 of q"),
         compound(0x60C2, "Interpolation time period", ObjectType.RECORD, [
-            Entry(1, "Interpolation time period value", U8, RW, cycle_ms),
+            Entry(1, "Interpolation time period value", U8, RW, cycle_ms, low=1),
             Entry(2, "Interpolation time index", I8, RW, -3, low=-128, high=63,
                   description="period = value * 10^index s")]),
         var(0x60F4, "Following error actual value", I32, RO, 0, pdo_mappable=True, description="urad of q"),

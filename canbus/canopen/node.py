@@ -25,6 +25,7 @@ share the bus). The node interface is the FD nodes' one
 """
 from __future__ import annotations
 
+import struct
 from collections.abc import Callable
 
 import can
@@ -63,12 +64,14 @@ class CanopenNode:
         # NmtSlave needs a period > 0; with 0x1017 = 0 its beats are dropped in poll.
         self.nmt = NmtSlave(node_id, self._heartbeat_period_s(self.store[0x1017, 0]) or 1.0)
         self._outbox: list[can.Message] = []
+        self.error_register = 0         # 0x1001, as in the last EMCY
         for index, entry in dictionary.entries():
             key = (index, entry.subindex)
             if _in(index, _PDO_MAPPING):
                 self.store.writers[key] = self._mapping_writer(index, entry.subindex)
             elif _in(index, _PDO_COMM) and entry.subindex == 1:
                 self.store.writers[key] = self._cob_id_writer(index)
+        self.store.readers[0x1001, 0] = lambda: self.error_register
         self.store.writers[0x1017, 0] = self._set_heartbeat_period
         self.store.writers[0x1019, 0] = self._set_sync_counter_overflow
 
@@ -137,11 +140,29 @@ class CanopenNode:
         elif self.nmt.operational:
             # SYNC with or without its counter byte (0x1019 says which the producer sends)
             if msg.arbitration_id == int(self.store[0x1005, 0]) & CAN_ID_MASK and len(msg.data) <= 1:
-                self._outbox += self.pdo.sync()
+                self._on_sync(now_s)
             else:
                 self.pdo.receive(msg)
 
+    def _on_sync(self, now_s: float) -> None:
+        """A SYNC in OPERATIONAL: the RPDOs that waited for it, then the TPDOs due (subclasses run
+        their application in between)."""
+        self.pdo.apply_received()
+        self._outbox += self.pdo.due_tpdos()
+
+    def _emcy(self, error_code: int, error_register: int, info: int = 0) -> None:
+        """Queue an EMCY (CiA 301: code U16, error register 0x1001, 5 manufacturer bytes ``info``)
+        on 0x1014's COB-id; sent only in PRE_OPERATIONAL and OPERATIONAL."""
+        self.error_register = error_register
+        if self.nmt.emcy_allowed:
+            data = struct.pack("<HB", error_code, error_register) + (info & (1 << 40) - 1).to_bytes(5, "little")
+            self._outbox.append(_frame(int(self.store[0x1014, 0]) & CAN_ID_MASK, data))
+
+    def _left_operational(self) -> None:
+        """NMT left OPERATIONAL: the application's safe state (subclasses)."""
+
     def _on_nmt(self, command: int, node_id: int) -> None:
+        was_operational = self.nmt.operational
         done = self.nmt.command(command, node_id)
         if done is not None:
             self.pdo.reset()
@@ -154,6 +175,8 @@ class CanopenNode:
             self._outbox.clear()
             self.sdo = SdoServer(self.store)        # a transfer in progress ends with the reset
             self._set_heartbeat_period(self.store[0x1017, 0])
+        if was_operational and not self.nmt.operational and done is not NmtCommand.RESET_NODE:
+            self._left_operational()
 
     def poll(self, now_s: float) -> list[can.Message]:
         """The frames to send now: SDO responses, then the boot-up message or a due heartbeat."""

@@ -79,11 +79,14 @@ class PdoEngine:
                 pass        # a refused value keeps the object's value
             offset += size
 
-    def sync(self) -> list[can.Message]:
-        """A SYNC: apply the waiting RPDOs, then return the TPDOs due at this SYNC."""
+    def apply_received(self) -> None:
+        """At a SYNC, first: write the RPDOs that waited for it."""
         for comm_index in sorted(self._pending):
             self._write(comm_index, self._pending[comm_index])
         self._pending.clear()
+
+    def due_tpdos(self) -> list[can.Message]:
+        """At a SYNC, after the application has run: the TPDOs due at this SYNC."""
         out = []
         for comm_index in self._tpdos:
             can_id = self._valid_id(comm_index)
