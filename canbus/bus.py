@@ -111,6 +111,20 @@ def open_bus(interface: str | None = None, channel: str | int | None = None, *, 
         raise UserError(f"cannot open {chosen} channel {merged.get('channel')}: {detail}") from exc
 
 
+#: The cell's wire formats (issue #22): its own CAN FD contract (dbc/weld_cell.dbc), or classic CANopen
+#: CiA 301/402 (docs/canopen.md).
+PROFILE_FD_CELL = "fd-cell"
+PROFILE_CANOPEN = "canopen"
+PROFILES = (PROFILE_FD_CELL, PROFILE_CANOPEN)
+
+
+def add_profile_argument(parser: argparse.ArgumentParser) -> None:
+    """Add ``--profile fd-cell|canopen`` (default fd-cell)."""
+    parser.add_argument("--profile", choices=PROFILES, default=PROFILE_FD_CELL,
+                        help=f"bus profile: {PROFILE_FD_CELL} (the cell's CAN FD frames, default) or "
+                             f"{PROFILE_CANOPEN} (classic CANopen CiA 301/402, docs/canopen.md)")
+
+
 def add_bus_arguments(parser: argparse.ArgumentParser) -> None:
     """Add the bus flags every bus-using command shares."""
     group = parser.add_argument_group("bus")

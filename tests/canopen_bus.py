@@ -1,7 +1,7 @@
 """Emulated CANopen nodes on one end of a python-can ``virtual`` channel, the ``canopen`` library on the other.
 
-``served(nodes)`` runs a thread that hands every frame to the nodes and sends
-what they return from ``poll``; ``master(channel)`` is a connected
+``served(nodes)`` serves them with ``canbus.canopen.serve.serve_canopen`` in a thread;
+``master(channel)`` is a connected
 ``canopen.Network``. The channel name is unique per use, so tests never hear
 each other. ``frame``, ``nmt_frame``, ``sdo_download``: CiA 301 frames for tests on emulated time.
 """
@@ -11,11 +11,12 @@ import contextlib
 import itertools
 import struct
 import threading
-import time
 from collections.abc import Iterator
 
 import can
 import canopen
+
+from canbus.canopen.serve import serve_canopen
 
 _channels = itertools.count()
 
@@ -40,37 +41,18 @@ def new_channel() -> str:
 
 
 @contextlib.contextmanager
-def served(channel: str, nodes: list) -> Iterator[threading.Lock]:
-    """Serve ``nodes`` on ``channel`` until the block ends; yields the lock held while the nodes work."""
+def served(channel: str, nodes: list) -> Iterator[None]:
+    """Serve ``nodes`` on ``channel`` (``serve_canopen``, in a thread) until the block ends."""
     bus = can.Bus(interface="virtual", channel=channel)
     stop = threading.Event()
-    lock = threading.Lock()
-    start_s = time.monotonic()
-
-    def step(msg: can.Message | None) -> None:
-        now_s = time.monotonic() - start_s
-        with lock:
-            for node in nodes:
-                if msg is not None:
-                    node.on_message(msg, now_s)
-            for node in nodes:
-                for out in node.poll(now_s):
-                    bus.send(out)
-
-    def run() -> None:
-        while not stop.is_set():
-            step(bus.recv(0.002))
-
-    step(None)      # power on: the boot-up messages go out before any request is taken
-
-    thread = threading.Thread(target=run, daemon=True)
+    thread = threading.Thread(target=serve_canopen, args=(nodes, bus, stop), kwargs={"poll_period_s": 0.002},
+                              daemon=True)
     thread.start()
     try:
-        yield lock
+        yield
     finally:
         stop.set()
         thread.join(5)
-        bus.shutdown()
 
 
 @contextlib.contextmanager

@@ -66,7 +66,7 @@ class CanopenDrive(CspAxis, CanopenNode):
 
     def __init__(self, joint: int, config: DriveConfig | None = None, initial_position_rad: float = 0.0) -> None:
         self._base_config = config or DriveConfig()
-        super().__init__(drive_dictionary(self._base_config), ids.drive_node_id(joint))
+        super().__init__(drive_dictionary(self._base_config), ids.drive_node_id(joint), f"drive{joint}")
         self.joint = joint
         self._initial_position_rad = initial_position_rad
         store = self.store

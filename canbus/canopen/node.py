@@ -56,7 +56,8 @@ class CanopenNode:
     """The CANopen slave ``node_id`` with ``dictionary`` (see the module docstring); the dictionary
     has the CiA 301 communication objects (0x1017 at least)."""
 
-    def __init__(self, dictionary: ObjectDictionary, node_id: int) -> None:
+    def __init__(self, dictionary: ObjectDictionary, node_id: int, name: str | None = None) -> None:
+        self.name = name or f"node{node_id}"
         self.node_id = node_id
         self.store = ObjectStore(dictionary, node_id)
         self.sdo = SdoServer(self.store)

@@ -1,4 +1,9 @@
-"""``weldemu nodes``: run the emulated drives and power source on a bus: one socket, one thread."""
+"""``weldemu nodes``: run the emulated drives and power source on a bus: one socket, one thread.
+
+``--profile canopen``: the CANopen nodes (``canbus.canopen.serve``) on classic frames (no FD, no
+bit-rate switch, whatever ``--fd`` says); the flags of the FD cell's own watchdogs, clock and fault
+injection are refused there (their CANopen counterparts are objects the master sets by SDO).
+"""
 from __future__ import annotations
 
 import argparse
@@ -9,7 +14,8 @@ import signal
 import sys
 import threading
 
-from canbus.bus import add_bus_arguments, bus_from_args
+from canbus.bus import PROFILE_CANOPEN, add_bus_arguments, add_profile_argument, bus_from_args
+from canbus.canopen.serve import build_canopen_nodes, serve_canopen
 from canbus.codec import CellCodec
 from canbus.errors import UserError
 from canbus.ids import JOINT_COUNT
@@ -27,6 +33,7 @@ _WPS_JOB = (("preflow-ms", "preflow_s", "gas before ignition"), ("burnback-ms", 
 
 def configure(parser: argparse.ArgumentParser) -> None:
     add_bus_arguments(parser)
+    add_profile_argument(parser)
     parser.add_argument("--only", default=None, metavar="NODES",
                         help="comma-separated subset of drive1..drive6,wps (default: all)")
     parser.add_argument("--inject", action="append", default=[], metavar="SPEC",
@@ -102,6 +109,21 @@ def _joint_degrees(text: str | None) -> list[float] | None:
     return [math.radians(v) for v in values]
 
 
+#: Flags of the FD cell only: its fault injection, SYNC clock, watchdogs and status period.
+_FD_ONLY = ("inject", "setpoint_timeout_ms", "sync_timeout_ms", "status_period_ms", "sync_period_ms")
+
+
+def _check_canopen_flags(args: argparse.Namespace, drive_config: DriveConfig) -> None:
+    for name in _FD_ONLY:
+        if getattr(args, name):
+            raise UserError(f"--{name.replace('_', '-')}: not with --profile canopen (FD cell only)")
+    if args.clock != "wall":
+        raise UserError("--clock: only wall with --profile canopen")
+    cycle_ms = drive_config.cycle_s * 1e3
+    if cycle_ms != round(cycle_ms) or not 1 <= cycle_ms <= 255:
+        raise UserError(f"--cycle-ms: whole ms in 1..255 with --profile canopen (0x60C2), got {cycle_ms:g}")
+
+
 def main(args: argparse.Namespace) -> int:
     logging.basicConfig(level=logging.INFO, format="weldemu nodes: %(message)s", stream=sys.stderr)
     if args.duration is not None and not args.duration > 0:
@@ -126,9 +148,16 @@ def main(args: argparse.Namespace) -> int:
     sync_period_s = _seconds_of_ms("sync-period-ms", args.sync_period_ms) or drive_config.cycle_s
     dead_master_s = _seconds_of_ms("dead-master-ms", args.dead_master_ms)
     clock = SyncClock(sync_period_s, dead_master_s) if args.clock == "sync" else None
-    codec = CellCodec()
-    nodes = build_nodes(codec, names, faults, drive_config, wps_config,
-                        initial_positions_rad=_joint_degrees(args.initial_deg))
+    initial_positions_rad = _joint_degrees(args.initial_deg)
+    if args.profile == PROFILE_CANOPEN:
+        _check_canopen_flags(args, drive_config)
+        args.fd = False
+        nodes = build_canopen_nodes(names, drive_config, wps_config, initial_positions_rad)
+        filters = None
+    else:
+        nodes = build_nodes(CellCodec(), names, faults, drive_config, wps_config,
+                            initial_positions_rad=initial_positions_rad)
+        filters = union_filters(nodes)
 
     stop = threading.Event()
 
@@ -138,22 +167,27 @@ def main(args: argparse.Namespace) -> int:
 
     previous = {sig: signal.signal(sig, _on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        bus = bus_from_args(args, can_filters=union_filters(nodes))    # "running" only once the bus is open
+        bus = bus_from_args(args, can_filters=filters)    # "running" only once the bus is open
         logging.info("running %s on %s%s, %s", ", ".join(names), bus.channel_info,
                      f" with {', '.join(str(f) for f in faults)}" if faults else "",
+                     "CANopen, classic CAN, wall clock" if args.profile == PROFILE_CANOPEN else
                      "wall clock" if clock is None else
                      f"SYNC clock ({clock.period_s * 1e3:g} ms a SYNC, dead controller after "
                      f"{clock.dead_master_s * 1e3:g} ms)")
-        result = serve_on_bus(nodes, bus, stop,
-                              log_path=args.log, poll_period_s=poll_period_s, duration_s=args.duration,
-                              clock=clock)
+        if args.profile == PROFILE_CANOPEN:
+            result = serve_canopen(nodes, bus, stop, log_path=args.log, poll_period_s=poll_period_s,
+                                   duration_s=args.duration)
+        else:
+            result = serve_on_bus(nodes, bus, stop,
+                                  log_path=args.log, poll_period_s=poll_period_s, duration_s=args.duration,
+                                  clock=clock)
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     for node in nodes:
         s = result.stats[node.name]
         rejected = ", ".join(f"{reason.value} {count}" for reason, count in sorted(
-            node.rejected.items(), key=lambda item: item[0].value)) or "none"
+            getattr(node, "rejected", {}).items(), key=lambda item: item[0].value)) or "none"
         logging.info("%s: received %d, sent %d, send errors %d, rejected: %s",
                      node.name, s.received, s.sent, s.send_errors, rejected)
     if result.bus_error is not None:
