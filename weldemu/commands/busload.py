@@ -4,12 +4,16 @@ from __future__ import annotations
 import argparse
 import json
 
+from canbus.bus import PROFILE_CANOPEN, add_profile_argument
 from canbus.busload import BusLoad, bus_load, classic_axes_schedule, dbc_schedule
+from canbus.canopen.serve import build_canopen_nodes, pdo_schedule
 from canbus.codec import load_database
 from canbus.errors import UserError
 from weldemu.numbers import bit_rate
 
 HELP = "bus load of the cell's DBC schedule (nominal and worst-case bit stuffing)"
+#: --profile canopen: a 2 ms cycle by default, the faster of the two that fit classic 1 Mbit/s (issue #22).
+CANOPEN_TICK_HZ = 500.0
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -18,11 +22,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="nominal (arbitration) bit rate, bit/s (default 1000000)")
     parser.add_argument("--data", type=float, default=5_000_000, metavar="BIT_S",
                         help="CAN FD data-phase bit rate, bit/s (default 5000000)")
-    parser.add_argument("--tick-hz", type=float, default=1000.0,
-                        help="controller tick rate for messages sent every tick (default 1000)")
+    parser.add_argument("--tick-hz", type=float, default=None,
+                        help="controller tick rate for messages sent every tick; with --profile canopen the "
+                             f"SYNC rate (default 1000, canopen {CANOPEN_TICK_HZ:g})")
     parser.add_argument("--classic", action="store_true",
                         help="instead of the DBC: the classic CANopen baseline "
                              "(SYNC + 6 RPDO + 6 TPDO of 6 bytes per tick, all at the nominal rate)")
+    add_profile_argument(parser)
     parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
 
 
@@ -68,8 +74,15 @@ def _print_table(load: BusLoad, title: str) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    if args.tick_hz is None:
+        args.tick_hz = CANOPEN_TICK_HZ if args.profile == PROFILE_CANOPEN else 1000.0
     _validate(args)
-    if args.classic:
+    if args.profile == PROFILE_CANOPEN:
+        if args.classic or args.dbc:
+            raise UserError("--classic, --dbc: not with --profile canopen (its schedule is the nodes' PDOs)")
+        schedule = pdo_schedule(build_canopen_nodes(), 1.0 / args.tick_hz)
+        title = f"CANopen profile: SYNC, PDOs and heartbeats of the nodes' dictionaries at {args.tick_hz:g} Hz"
+    elif args.classic:
         schedule = classic_axes_schedule(tick_hz=args.tick_hz)
         title = "classic CANopen baseline (SYNC + 6 RPDO + 6 TPDO of 6 bytes per tick)"
     else:
@@ -84,4 +97,7 @@ def main(args: argparse.Namespace) -> int:
         print(json.dumps(_as_dict(load), indent=2))
     else:
         _print_table(load, title)
+    if args.profile == PROFILE_CANOPEN and load.nominal_load > 1.0:
+        raise UserError(f"--tick-hz {args.tick_hz:g}: the CANopen schedule is over 100 % of the bus "
+                        f"({100 * load.nominal_load:.1f} %): use a longer cycle (500 or 250 Hz on 1 Mbit/s)")
     return 0
