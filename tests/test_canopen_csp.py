@@ -16,6 +16,7 @@ import time
 import can
 import canopen
 import pytest
+from canopen.sdo.exceptions import SdoAbortedError
 
 from canbus.canopen.drive import CanopenDrive
 from canbus.canopen.eds import DRIVE_EDS, eds_path
@@ -104,6 +105,7 @@ def test_following_error_window_and_time_out_fault_with_emcy_8611_then_fault_res
     assert (code, register) == (0x8611, REG_PROFILE)
     assert struct.unpack("<iB", info) == (step_urad - positions[2], 0)
     assert cell.drive.store[0x603F, 0] == 0x8611 and cell.drive.store[0x1001, 0] == REG_PROFILE
+    assert (cell.drive.store[0x1003, 0], cell.drive.store[0x1003, 1]) == (1, 0x8611)
     # the fault reaction brakes to standstill, then FAULT; fault reset (bit 7 rising) ends it
     for _ in range(3):
         statusword, _ = tpdo1(cell.cycle(0x00, step_urad))
@@ -224,6 +226,13 @@ def test_canopen_master_csp_ramp_at_2_ms_follows_the_analytic_response_and_emcy_
         (error,) = node.emcy.active
         assert error.register == REG_PROFILE and struct.unpack("<i", error.data[:4])[0] == limit_urad + 1
         assert node.sdo[0x603F].raw == 0x8612
+        # 0x1003: one error recorded, the newest in sub 1; only 0 may be written (clears it)
+        assert (node.sdo[0x1003][0].raw, node.sdo[0x1003][1].raw) == (1, 0x8612)
+        with pytest.raises(SdoAbortedError) as refused:
+            node.sdo[0x1003][0].raw = 1
+        assert refused.value.code == 0x06090030
+        node.sdo[0x1003][0].raw = 0
+        assert node.sdo[0x1003][0].raw == 0
         for _ in range(5):                                    # the fault reaction ends at standstill
             network.sync.transmit()
             time.sleep(0.01)

@@ -42,6 +42,8 @@ SUPPORTED_DRIVE_MODES_CSP = 1 << (CSP_MODE - 1)
 #: 0x605A: decelerate on the quick-stop ramp, then SWITCH_ON_DISABLED (canbus.nodes.cia402).
 QUICK_STOP_OPTION = 2
 MAX_MAPPED_OBJECTS = 8
+#: Entries of 0x1003, the pre-defined error field.
+ERROR_HISTORY = 8
 #: CiA 301 pre-defined connection set: RPDO1/RPDO2 COB-id = base + node id.
 RPDO1_BASE = 0x200
 RPDO2_BASE = 0x300
@@ -92,6 +94,11 @@ def _communication_objects(device_type: int, device_name: str, product_code: int
     return [
         var(0x1000, "Device type", U32, RO, device_type),
         var(0x1001, "Error register", U8, RO, 0, pdo_mappable=True),
+        # CiA 301: sub 0 = number of errors recorded (only 0 may be written: clears the list), sub 1 the newest.
+        compound(0x1003, "Pre-defined error field", ObjectType.ARRAY, [
+            Entry(s, f"Standard error field {s}", U32, RO, 0,
+                  description="bits 0..15 EMCY error code; sub 1 the newest" if s == 1 else "")
+            for s in range(1, ERROR_HISTORY + 1)], sub0_access=RW, sub0_default=0, sub0_high=0),
         var(0x1005, "COB-ID SYNC", U32, RW, ids.SYNC_ID),
         var(0x1006, "Communication cycle period", U32, RW, 0,
             description="us; SYNC watchdog of the device, 0 = off"),

@@ -31,7 +31,7 @@ from collections.abc import Callable
 import can
 
 from canbus import ids
-from canbus.canopen.dictionaries import COB_ID_INVALID
+from canbus.canopen.dictionaries import COB_ID_INVALID, ERROR_HISTORY
 from canbus.canopen.od import ObjectDictionary, Value
 from canbus.canopen.pdo import CAN_ID_MASK, RPDO_COMM, RPDO_MAPPING, TPDO_COMM, TPDO_MAPPING, PdoEngine
 from canbus.canopen.sdo import (ABORT_DEVICE_STATE, ABORT_NO_OBJECT, ABORT_NOT_MAPPABLE, ABORT_PDO_LENGTH,
@@ -66,6 +66,7 @@ class CanopenNode:
         self.nmt = NmtSlave(node_id, self._heartbeat_period_s(self.store[0x1017, 0]) or 1.0)
         self._outbox: list[can.Message] = []
         self.error_register = 0         # 0x1001, as in the last EMCY
+        self.errors: list[int] = []     # 0x1003 subs 1..: the error codes of the EMCYs sent, newest first
         for index, entry in dictionary.entries():
             key = (index, entry.subindex)
             if _in(index, _PDO_MAPPING):
@@ -73,6 +74,10 @@ class CanopenNode:
             elif _in(index, _PDO_COMM) and entry.subindex == 1:
                 self.store.writers[key] = self._cob_id_writer(index)
         self.store.readers[0x1001, 0] = lambda: self.error_register
+        self.store.readers[0x1003, 0] = lambda: len(self.errors)
+        self.store.writers[0x1003, 0] = lambda value: self.errors.clear()     # the range admits 0 only
+        for sub in range(1, ERROR_HISTORY + 1):
+            self.store.readers[0x1003, sub] = lambda i=sub - 1: self.errors[i] if i < len(self.errors) else 0
         self.store.writers[0x1017, 0] = self._set_heartbeat_period
         self.store.writers[0x1019, 0] = self._set_sync_counter_overflow
 
@@ -153,8 +158,11 @@ class CanopenNode:
 
     def _emcy(self, error_code: int, error_register: int, info: int = 0) -> None:
         """Queue an EMCY (CiA 301: code U16, error register 0x1001, 5 manufacturer bytes ``info``)
-        on 0x1014's COB-id; sent only in PRE_OPERATIONAL and OPERATIONAL."""
+        on 0x1014's COB-id; sent only in PRE_OPERATIONAL and OPERATIONAL. An error (code != 0) is
+        recorded in 0x1003 in any state."""
         self.error_register = error_register
+        if error_code:
+            self.errors = [error_code, *self.errors[:ERROR_HISTORY - 1]]
         if self.nmt.emcy_allowed:
             data = struct.pack("<HB", error_code, error_register) + (info & (1 << 40) - 1).to_bytes(5, "little")
             self._outbox.append(_frame(int(self.store[0x1014, 0]) & CAN_ID_MASK, data))
