@@ -122,8 +122,18 @@ def test_a_target_beyond_the_software_position_limit_faults_with_emcy_8612():
     cell.enable()
     out = cell.cycle(CW_ENABLE, 1500)
     assert emcys(out)[0][:2] == (0x8612, REG_PROFILE)
-    assert struct.unpack("<i", emcys(out)[0][2][:4])[0] == 1500
+    assert struct.unpack("<iB", emcys(out)[0][2]) == (1500, 0)
     assert tpdo1(out)[0] & STATE_MASK == FAULT_REACTION
+
+
+def test_the_emcy_carries_the_counter_of_the_sync_that_detected_the_fault():
+    cell = Cell()
+    cell.sdo(0x607D, 2, "i", 1000)
+    cell.sdo(0x1019, 0, "B", 240)           # SYNC with counter byte
+    cell.enable()
+    cell.send(frame(0x200 + NODE_ID, struct.pack("<Hi", CW_ENABLE, 1500)))
+    (code, _, info), = emcys(cell.send(frame(0x080, bytes([17]))))
+    assert code == 0x8612 and struct.unpack("<iB", info) == (1500, 17)
 
 
 def test_sync_loss_after_three_communication_cycles_quick_stops_with_emcy_8100():

@@ -132,7 +132,7 @@ class CanopenDrive(CspAxis, CanopenNode):
         period_us = int(self.store[0x1006, 0])
         return SYNC_LOSS_PERIODS * (period_us * 1e-6 if period_us else self.config.cycle_s)
 
-    def _on_sync(self, now_s: float) -> None:
+    def _on_sync(self, now_s: float, counter: int) -> None:
         self.pdo.apply_received()
         if self._config_stale:
             self._refresh_config()
@@ -141,7 +141,7 @@ class CanopenDrive(CspAxis, CanopenNode):
         if self._active_errors:
             self._clear((EMCY_SYNC_LOST,))
         self.target_rad = int(self.store[0x607A, 0]) * _URAD
-        self._check(0)
+        self._check(counter)
         self._outbox += self.pdo.due_tpdos()
         self._step()
 

@@ -146,13 +146,13 @@ class CanopenNode:
         elif self.nmt.operational:
             # SYNC with or without its counter byte (0x1019 says which the producer sends)
             if msg.arbitration_id == int(self.store[0x1005, 0]) & CAN_ID_MASK and len(msg.data) <= 1:
-                self._on_sync(now_s)
+                self._on_sync(now_s, msg.data[0] if msg.data else 0)
             else:
                 self.pdo.receive(msg)
 
-    def _on_sync(self, now_s: float) -> None:
-        """A SYNC in OPERATIONAL: the RPDOs that waited for it, then the TPDOs due (subclasses run
-        their application in between)."""
+    def _on_sync(self, now_s: float, counter: int) -> None:
+        """A SYNC in OPERATIONAL (``counter``: its counter byte, 0 without): the RPDOs that waited for
+        it, then the TPDOs due (subclasses run their application in between)."""
         self.pdo.apply_received()
         self._outbox += self.pdo.due_tpdos()
 
