@@ -162,6 +162,21 @@ def test_controller_heartbeat_lost_faults_with_emcy_8130():
     assert emcys(cell.send(heartbeat)) == [(0x0000, 0x00, bytes(5))]
 
 
+def test_rpdo_deadline_monitoring_warns_then_quick_stops_with_emcy_8250():
+    cell = Cell()
+    cell.sdo(0x1400, 5, "H", 10)            # RPDO1 event timer: 10 ms deadline
+    cell.enable()                           # RPDO1 at every SYNC, the last at t = 2 ms
+    statusword, _ = tpdo1(cell.send(SYNC))  # a SYNC without RPDO1: warning (bit 7)
+    assert statusword & 0x80 and statusword & STATE_MASK == OPERATION_ENABLED
+    assert emcys(cell.drive.poll(0.0119)) == []
+    (code, register, _), = emcys(cell.drive.poll(0.0121))
+    assert (code, register) == (0x8250, REG_COMMUNICATION)
+    assert cell.drive.statusword() & 0x4F == SWITCH_ON_DISABLED  # quick stop; the axis was at rest
+    cell.now_s = 0.013
+    assert emcys(cell.send(frame(0x200 + NODE_ID, struct.pack("<Hi", 0x06, 0)))) == [(0x0000, 0x00, bytes(5))]
+    assert not tpdo1(cell.send(SYNC))[0] & 0x80
+
+
 def _until(condition, timeout_s: float = 5.0) -> bool:
     deadline_s = time.monotonic() + timeout_s
     while not condition() and time.monotonic() < deadline_s:

@@ -77,6 +77,9 @@ def _pdo_objects(rpdos: list[tuple[int, int, list[int]]], tpdos: list[tuple[int,
             if kind == "TPDO":
                 comm += [Entry(3, "Inhibit time", U16, RW, 0, description="100 us"),
                          Entry(5, "Event timer", U16, RW, 0, description="ms, 0 = off")]
+            else:   # CiA 301: an RPDO's event timer is its deadline monitoring
+                comm.append(Entry(5, "Event timer", U16, RW, 0,
+                                  description="ms, deadline monitoring after the first reception; 0 = off"))
             objects.append(compound(base_comm + n, f"{kind}{n + 1} communication parameter", ObjectType.RECORD,
                                     comm))
             entries = [Entry(s, f"Mapped object {s}", U32, RW, mapped[s - 1] if s <= len(mapped) else 0)

@@ -31,6 +31,11 @@ maps them onto CiA 402 objects. Units: 1 increment = 1 urad of q.
   0x0000 when SYNC returns). A braking axis without SYNC brakes on the drive's
   own clock after that time (with 0x1006 = 0: after ``SYNC_LOSS_PERIODS``
   interpolation periods), as the FD drive.
+* RPDO deadline: an RPDO with an event timer (0x1400.. sub 5, ms; 0 = off,
+  the default) that has been received once and not again within it, in
+  OPERATION_ENABLED -> EMCY 0x8250 and quick stop (EMCY 0x0000 when it
+  comes again); statusword bit 7 (warning) at a SYNC for which such an RPDO
+  brought nothing.
 * Leaving OPERATIONAL is an internal quick stop.
 """
 from __future__ import annotations
@@ -45,7 +50,7 @@ from canbus.canopen.dictionaries import drive_dictionary
 from canbus.canopen.node import CanopenNode
 from canbus.canopen.od import Value
 from canbus.nodes.cia402 import OPERATION_ENABLED, Cia402Machine, Cia402State
-from canbus.nodes.drive import (EMCY_HEARTBEAT_LOST, EMCY_SYNC_LOST, CspAxis, DriveConfig)
+from canbus.nodes.drive import EMCY_HEARTBEAT_LOST, EMCY_RPDO_TIMEOUT, EMCY_SYNC_LOST, CspAxis, DriveConfig
 from canbus.nodes.nmt import due_s
 from canbus.nodes.servo import ServoModel
 
@@ -133,6 +138,8 @@ class CanopenDrive(CspAxis, CanopenNode):
         return SYNC_LOSS_PERIODS * (period_us * 1e-6 if period_us else self.config.cycle_s)
 
     def _on_sync(self, now_s: float, counter: int) -> None:
+        # bit 7 (warning): a monitored RPDO brought nothing for this SYNC (the FD drive's missed setpoint)
+        self._warning = any(not self.pdo.waiting(c) for c, _ in self.pdo.monitored())
         self.pdo.apply_received()
         if self._config_stale:
             self._refresh_config()
@@ -160,11 +167,21 @@ class CanopenDrive(CspAxis, CanopenNode):
             return
         super().on_message(msg, now_s)
 
+    def _rpdo_overdue(self, now_s: float) -> bool:
+        """A monitored RPDO, received once, has not come again within its deadline."""
+        received = self.pdo.received_s
+        return any(c in received and now_s >= due_s(received[c] + deadline_s) for c, deadline_s in self.pdo.monitored())
+
     def poll(self, now_s: float) -> list[can.Message]:
-        if self.nmt.operational and self.machine.state is OPERATION_ENABLED and int(self.store[0x1006, 0]) \
-                and now_s >= self._sync_due_s:
-            self._raise(EMCY_SYNC_LOST)
-            self.machine.quick_stop()
+        if self.nmt.operational and self.machine.state is OPERATION_ENABLED:
+            if int(self.store[0x1006, 0]) and now_s >= self._sync_due_s:
+                self._raise(EMCY_SYNC_LOST)
+                self.machine.quick_stop()
+            elif self._rpdo_overdue(now_s):
+                self._raise(EMCY_RPDO_TIMEOUT)
+                self.machine.quick_stop()
+        if EMCY_RPDO_TIMEOUT in self._active_errors and not self._rpdo_overdue(now_s):
+            self._clear((EMCY_RPDO_TIMEOUT,))
         if now_s >= self._heartbeat_due_s:
             # The cause persists until heartbeats return: a fault reset does not stick.
             self._fault(EMCY_HEARTBEAT_LOST)

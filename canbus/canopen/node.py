@@ -148,7 +148,7 @@ class CanopenNode:
             if msg.arbitration_id == int(self.store[0x1005, 0]) & CAN_ID_MASK and len(msg.data) <= 1:
                 self._on_sync(now_s, msg.data[0] if msg.data else 0)
             else:
-                self.pdo.receive(msg)
+                self.pdo.receive(msg, now_s)
 
     def _on_sync(self, now_s: float, counter: int) -> None:
         """A SYNC in OPERATIONAL (``counter``: its counter byte, 0 without): the RPDOs that waited for

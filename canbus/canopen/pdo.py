@@ -40,12 +40,14 @@ class PdoEngine:
         self._rpdos = [i for i in indices if RPDO_COMM[0] <= i <= RPDO_COMM[1]]
         self._tpdos = [i for i in indices if TPDO_COMM[0] <= i <= TPDO_COMM[1]]
         self._pending: dict[int, bytes] = {}        # RPDO communication index -> data waiting for SYNC
+        self.received_s: dict[int, float] = {}      # RPDO communication index -> time of its last frame
         self._syncs: dict[int, int] = {}            # TPDO communication index -> SYNCs since it was sent
 
     def reset(self) -> None:
         """Forget received data and SYNC counts (NMT state changes and resets)."""
         self._pending.clear()
         self._syncs.clear()
+        self.received_s.clear()
 
     def _valid_id(self, comm_index: int) -> int | None:
         cob_id = int(self.store[comm_index, 1])
@@ -56,10 +58,20 @@ class PdoEngine:
         entries = (int(self.store[map_index, s]) for s in range(1, int(self.store[map_index, 0]) + 1))
         return [(e >> 16, (e >> 8) & 0xFF, (e & 0xFF) // 8) for e in entries]
 
-    def receive(self, msg: can.Message) -> bool:
+    def monitored(self) -> list[tuple[int, float]]:
+        """The valid RPDOs with deadline monitoring (sub 5 != 0): (communication index, deadline s)."""
+        return [(c, int(self.store[c, 5]) * 1e-3) for c in self._rpdos
+                if self._valid_id(c) is not None and int(self.store[c, 5])]
+
+    def waiting(self, comm_index: int) -> bool:
+        """Whether synchronous RPDO ``comm_index`` has data for the next SYNC."""
+        return comm_index in self._pending
+
+    def receive(self, msg: can.Message, now_s: float) -> bool:
         """Take ``msg`` if it is one of the node's RPDOs; returns whether it was."""
         for comm_index in self._rpdos:
             if self._valid_id(comm_index) == msg.arbitration_id:
+                self.received_s[comm_index] = now_s
                 if int(self.store[comm_index, 2]) <= _SYNCHRONOUS_MAX:
                     self._pending[comm_index] = bytes(msg.data)
                 else:
