@@ -118,10 +118,8 @@ class CanopenDrive(CspAxis, CanopenNode):
             following_error_cycles=max(1, math.ceil(int(s[0x6066, 0]) * 1e-3 / cycle_s - 1e-9)),
             position_min_rad=int(s[0x607D, 1]) * _URAD, position_max_rad=int(s[0x607D, 2]) * _URAD,
             quick_stop_deceleration_rad_s2=int(s[0x6085, 0]) * _URAD)
-        self._jump_max_rad = cfg.servo.velocity_max_rad_s * cycle_s + cfg.jump_margin_rad
+        self._jump_max_rad = cfg.jump_max_rad
         self._quick_stop_rad_s2 = cfg.quick_stop_rad_s2
-        if hasattr(self, "servo"):
-            self.servo.cycle_s = cycle_s
         self._config_stale = False
 
     def _error_code(self) -> int:
@@ -143,6 +141,7 @@ class CanopenDrive(CspAxis, CanopenNode):
         self.pdo.apply_received()
         if self._config_stale:
             self._refresh_config()
+            self.servo.cycle_s = self.config.cycle_s
         self._model_s = now_s
         self._sync_due_s = due_s(now_s + self._sync_loss_s())
         if self._active_errors:

@@ -119,6 +119,11 @@ class DriveConfig:
     seed: int = 0
 
     @property
+    def jump_max_rad(self) -> float:
+        """Largest target step per cycle before a VELOCITY_LIMIT fault."""
+        return self.servo.velocity_max_rad_s * self.cycle_s + self.jump_margin_rad
+
+    @property
     def quick_stop_rad_s2(self) -> float:
         """Deceleration of the quick-stop and fault-reaction ramps."""
         q = self.quick_stop_deceleration_rad_s2
@@ -258,7 +263,7 @@ class DriveNode(CspAxis, CanNode):
         self.joint = joint
         self.config = cfg
         self._index = joint - 1          # of the joint's fields in JointSetpoints
-        self._jump_max_rad = cfg.servo.velocity_max_rad_s * cfg.cycle_s + cfg.jump_margin_rad
+        self._jump_max_rad = cfg.jump_max_rad
         self._quick_stop_rad_s2 = cfg.quick_stop_rad_s2
         self._initial_position_rad = initial_position_rad
         self._sp_counter = AliveCounter(max_delta=2)
