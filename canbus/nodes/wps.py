@@ -171,33 +171,19 @@ def _lag_gain(dt_s: float, tau_s: float) -> float | None:
     return None if tau_s <= 0 else 1.0 - math.exp(-dt_s / tau_s)
 
 
-class WpsNode(CanNode):
-    """The emulated welding power source; see the module docstring."""
+class WpsSequence:
+    """The power source's behaviour, whatever the wire (the FD ``WpsNode`` and the CANopen node of
+    ``canbus.canopen.wps``): the sequence, the watchdog, the outputs and the faults' EMCYs.
 
-    __slots__ = ("config", "_alive", "_ignition_fail", "_arc_loss", "_wire_stick", "_gas_fault", "_injects_faults",
-                 # state of the application (_reset_application)
-                 "state", "fault", "wire_stick", "command", "current_a", "voltage_v", "wire_feed_m_min",
-                 "ignition_attempts", "_rng", "_fresh_s", "_watchdog_due_s", "_entered_s", "_gas_on_s", "_physics_s",
-                 "_ignition_ok", "_arc_current_a", "_arc_voltage_v", "_arc_losses_done", "_restrike_blocked",
-                 "_stuck_ends", "_status_counter", "_status_due_s", "_reported", "_lag_gains")
+    The class using it provides ``config``, ``node_id``, the fault-injection tuples
+    ``_ignition_fail``, ``_arc_loss``, ``_wire_stick``, ``_gas_fault``, ``_injects_faults``,
+    ``_lag_gains`` and ``_emcy(code, register, info)`` (its wire format).
+    """
 
-    def __init__(self, codec: CellCodec, config: WpsConfig | None = None,
-                 faults: Iterable[FaultSpec] = ()) -> None:
-        cfg = config or WpsConfig()
-        super().__init__(WPS_NAME, ids.WPS_NODE_ID, codec, faults, cfg.heartbeat_period_s)
-        self.config = cfg
-        self._alive = AliveCounter(max_delta=2)
-        self._handlers[ids.ARC_COMMAND_ID] = self._on_arc_command
-        self._ignition_fail = tuple(f for f in self.faults if f.kind is FaultKind.IGNITION_FAIL)
-        self._arc_loss = tuple(f for f in self.faults if f.kind is FaultKind.ARC_LOSS)
-        self._wire_stick = tuple(f for f in self.faults if f.kind is FaultKind.WIRE_STICK)
-        self._gas_fault = tuple(f for f in self.faults if f.kind is FaultKind.GAS_FAULT)
-        self._injects_faults = bool(self._arc_loss or self._gas_fault)     # checked at every poll
-        self._lag_gains: dict[float, tuple[float | None, ...]] = {}     # step length s -> the three lags' gains
-        self._reset_application(0.0)
+    __slots__ = ()
 
-    # -- state ---------------------------------------------------------------
-    def _reset_application(self, now_s: float) -> None:
+    def _reset_sequence(self, now_s: float) -> None:
+        """Power-on state of the sequence and the outputs."""
         self.state = _IDLE
         self.fault = WpsFault.NONE
         self.wire_stick = False
@@ -206,10 +192,9 @@ class WpsNode(CanNode):
         self.voltage_v = 0.0
         self.wire_feed_m_min = 0.0
         self.ignition_attempts = 0
-        self._alive.reset()
         self._rng = np.random.default_rng(self.config.seed + self.node_id)
         self._fresh_s: float | None = None
-        self._watchdog_due_s = math.inf     # due_s of the watchdog; armed by the first fresh ArcCommand
+        self._watchdog_due_s = math.inf     # due_s of the watchdog; armed by the first fresh command
         self._entered_s = now_s
         self._gas_on_s = now_s
         self._physics_s = now_s
@@ -219,9 +204,34 @@ class WpsNode(CanNode):
         self._arc_losses_done = 0
         self._restrike_blocked = False
         self._stuck_ends = 0
-        self._status_counter = 255      # the first frame carries 0
-        self._status_due_s = -math.inf      # due_s of the next periodic WpsStatus; the first is due at once
-        self._reported: tuple[int, ...] | None = None
+
+    def _take_command(self, command: ArcCommand, now_s: float) -> None:
+        """A fresh command: obeyed, and it feeds the watchdog."""
+        self.command = command
+        self._fresh_s = now_s
+        self._watchdog_due_s = due_s(now_s + self.config.watchdog_timeout_s)
+
+    def _switch_off(self, now_s: float) -> None:
+        """Leaving OPERATIONAL: everything off, IDLE, the watchdog disarmed."""
+        self.state = _IDLE
+        self._entered_s = now_s
+        self.current_a = self.voltage_v = self.wire_feed_m_min = 0.0
+        self.command = ArcCommand()
+        self._fresh_s = None
+        self._watchdog_due_s = math.inf
+
+    def _run_sequence(self, now_s: float) -> None:
+        """The per-poll work in OPERATIONAL: watchdog, injected faults, sequence, outputs."""
+        if now_s >= self._watchdog_due_s and self.state is not _FAULT:
+            self._enter(_FAULT, now_s, WpsFault.WATCHDOG)
+        if self._injects_faults and self.state is not _FAULT:
+            self._injected_faults(now_s)
+        for _ in range(_MAX_TRANSITIONS_PER_POLL):
+            before = self.state
+            self._step_sequence(now_s)
+            if self.state is before:
+                break
+        self._update_outputs(now_s)
 
     @property
     def arc_established(self) -> bool:
@@ -232,26 +242,6 @@ class WpsNode(CanNode):
     def gas_valve_open(self) -> bool:
         """Whether the gas valve is open."""
         return self.state in _GAS_STATES
-
-    # -- frames ----------------------------------------------------------------
-    def _on_arc_command(self, frame: ReceivedFrame, now_s: float) -> None:
-        if not self.nmt.operational:
-            return
-        cmd = frame.arc_command(self.rejected)
-        if cmd is None:
-            return
-        rejection = self._alive.check(int(cmd.alive))
-        if rejection is not None:
-            self.rejected[rejection.reason] += 1
-            if int(cmd.mode) != _MODE_OFF:
-                return
-        self.command = ArcCommand(
-            ArcMode(int(cmd.mode)), float(cmd.current_a), float(cmd.voltage_v), float(cmd.wire_feed_m_min),
-            float(cmd.crater_current_a), float(cmd.crater_voltage_v), float(cmd.crater_wire_feed_m_min))
-        if rejection is not None:     # an OFF is obeyed whatever its counter, but is not fresh
-            return
-        self._fresh_s = now_s
-        self._watchdog_due_s = due_s(now_s + self.config.watchdog_timeout_s)
 
     # -- sequence --------------------------------------------------------------
     def _enter(self, state: WpsState, now_s: float, fault: WpsFault = WpsFault.NONE) -> None:
@@ -410,6 +400,60 @@ class WpsNode(CanNode):
             return 0.0
         return min(max(value + noise * self._rng.standard_normal(), low), high)
 
+
+class WpsNode(WpsSequence, CanNode):
+    """The emulated welding power source; see the module docstring."""
+
+    __slots__ = ("config", "_alive", "_ignition_fail", "_arc_loss", "_wire_stick", "_gas_fault", "_injects_faults",
+                 # state of the application (_reset_application)
+                 "state", "fault", "wire_stick", "command", "current_a", "voltage_v", "wire_feed_m_min",
+                 "ignition_attempts", "_rng", "_fresh_s", "_watchdog_due_s", "_entered_s", "_gas_on_s", "_physics_s",
+                 "_ignition_ok", "_arc_current_a", "_arc_voltage_v", "_arc_losses_done", "_restrike_blocked",
+                 "_stuck_ends", "_status_counter", "_status_due_s", "_reported", "_lag_gains")
+
+    def __init__(self, codec: CellCodec, config: WpsConfig | None = None,
+                 faults: Iterable[FaultSpec] = ()) -> None:
+        cfg = config or WpsConfig()
+        super().__init__(WPS_NAME, ids.WPS_NODE_ID, codec, faults, cfg.heartbeat_period_s)
+        self.config = cfg
+        self._alive = AliveCounter(max_delta=2)
+        self._handlers[ids.ARC_COMMAND_ID] = self._on_arc_command
+        self._ignition_fail = tuple(f for f in self.faults if f.kind is FaultKind.IGNITION_FAIL)
+        self._arc_loss = tuple(f for f in self.faults if f.kind is FaultKind.ARC_LOSS)
+        self._wire_stick = tuple(f for f in self.faults if f.kind is FaultKind.WIRE_STICK)
+        self._gas_fault = tuple(f for f in self.faults if f.kind is FaultKind.GAS_FAULT)
+        self._injects_faults = bool(self._arc_loss or self._gas_fault)     # checked at every poll
+        self._lag_gains: dict[float, tuple[float | None, ...]] = {}     # step length s -> the three lags' gains
+        self._reset_application(0.0)
+
+    # -- state ---------------------------------------------------------------
+    def _reset_application(self, now_s: float) -> None:
+        self._reset_sequence(now_s)
+        self._alive.reset()
+        self._status_counter = 255      # the first frame carries 0
+        self._status_due_s = -math.inf      # due_s of the next periodic WpsStatus; the first is due at once
+        self._reported: tuple[int, ...] | None = None
+
+    # -- frames ----------------------------------------------------------------
+    def _on_arc_command(self, frame: ReceivedFrame, now_s: float) -> None:
+        if not self.nmt.operational:
+            return
+        cmd = frame.arc_command(self.rejected)
+        if cmd is None:
+            return
+        rejection = self._alive.check(int(cmd.alive))
+        if rejection is not None:
+            self.rejected[rejection.reason] += 1
+            if int(cmd.mode) != _MODE_OFF:
+                return
+        command = ArcCommand(
+            ArcMode(int(cmd.mode)), float(cmd.current_a), float(cmd.voltage_v), float(cmd.wire_feed_m_min),
+            float(cmd.crater_current_a), float(cmd.crater_voltage_v), float(cmd.crater_wire_feed_m_min))
+        if rejection is not None:     # an OFF is obeyed whatever its counter, but is not fresh
+            self.command = command
+            return
+        self._take_command(command, now_s)
+
     def _send_status(self, now_s: float) -> None:
         # Compared as numbers (IntEnum and bool compare equal to their ints); converted when sent.
         state = self.state
@@ -431,23 +475,9 @@ class WpsNode(CanNode):
     def _tick(self, now_s: float) -> None:
         if not self.nmt.operational:
             return
-        if now_s >= self._watchdog_due_s and self.state is not _FAULT:
-            self._enter(_FAULT, now_s, WpsFault.WATCHDOG)
-        if self._injects_faults and self.state is not _FAULT:
-            self._injected_faults(now_s)
-        for _ in range(_MAX_TRANSITIONS_PER_POLL):
-            before = self.state
-            self._step_sequence(now_s)
-            if self.state is before:
-                break
-        self._update_outputs(now_s)
+        self._run_sequence(now_s)
         self._send_status(now_s)
 
     def _left_operational(self, now_s: float) -> None:
-        self.state = _IDLE
-        self._entered_s = now_s
-        self.current_a = self.voltage_v = self.wire_feed_m_min = 0.0
-        self.command = ArcCommand()
-        self._fresh_s = None
-        self._watchdog_due_s = math.inf
+        self._switch_off(now_s)
         self._reported = None
