@@ -13,10 +13,10 @@ import canopen
 import pytest
 from canopen.sdo.exceptions import SdoAbortedError
 
-from canbus.canopen.dictionaries import wps_dictionary
 from canbus.canopen.drive import CanopenDrive
 from canbus.canopen.eds import DRIVE_EDS, WPS_EDS, eds_path, eds_text
 from canbus.canopen.node import CanopenNode
+from canbus.canopen.wps import CanopenWps
 from canbus.canopen.od import Access, DataType, DeviceInfo, Entry, ObjectDictionary, ObjectType, compound, var
 from canopen_bus import master, new_channel, served
 
@@ -94,7 +94,7 @@ def test_every_wps_eds_default_is_what_the_sdo_server_returns():
         remote = _remote(canopen.RemoteNode(WPS_NODE_ID, str(eds_path(WPS_EDS))))
         network.add_node(remote)
         states = _booted(remote)
-        with served(channel, [CanopenNode(wps_dictionary(), WPS_NODE_ID)]):
+        with served(channel, [CanopenWps()]):
             _wait_for_bootup(states)
             assert _assert_every_default_is_served(remote) > 40
             assert remote.sdo[0x1000].raw == 0             # no standard device profile (CiA 301)

@@ -1,8 +1,7 @@
 """The CANopen profile's nodes on a bus (``weldemu nodes --profile canopen``) and their PDO schedule.
 
 * ``build_canopen_nodes``: the drives of joints 1..6 (node ids 2..7,
-  ``CanopenDrive``) and the power source (node 8: its object dictionary,
-  SDO, NMT, heartbeat and PDOs; its welding sequence is not on CANopen yet).
+  ``CanopenDrive``) and the power source (node 8, ``CanopenWps``).
 * ``serve_canopen(nodes, bus, stop)``: one bus object, one thread: the nodes'
   boot-up at node time 0, then wait for a frame at most ``poll_period_s``,
   hand it to every node (a CANopen node picks its frames by COB-id, and a
@@ -26,10 +25,11 @@ import can
 
 from canbus import ids
 from canbus.busload import ScheduledFrame
-from canbus.canopen.dictionaries import COB_ID_INVALID, wps_dictionary
+from canbus.canopen.dictionaries import COB_ID_INVALID
 from canbus.canopen.drive import CanopenDrive
 from canbus.canopen.node import CanopenNode
 from canbus.canopen.pdo import CAN_ID_MASK, MAPPING_OFFSET, RPDO_COMM, TPDO_COMM
+from canbus.canopen.wps import CanopenWps
 from canbus.nodes.drive import DriveConfig
 from canbus.nodes.faults import DRIVE_NAMES, NODE_NAMES, WPS_NAME
 from canbus.nodes.runner import DEFAULT_POLL_PERIOD_S, NodeStats, ServeResult
@@ -48,7 +48,7 @@ def build_canopen_nodes(names: Sequence[str] = NODE_NAMES, drive_config: DriveCo
             q0 = 0.0 if initial_positions_rad is None else float(initial_positions_rad[joint - 1])
             nodes.append(CanopenDrive(joint, drive_config, q0))
     if WPS_NAME in names:
-        nodes.append(CanopenNode(wps_dictionary(wps_config), ids.WPS_NODE_ID, WPS_NAME))
+        nodes.append(CanopenWps(wps_config))
     return nodes
 
 
