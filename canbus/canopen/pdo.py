@@ -11,6 +11,8 @@ Only synchronous PDOs move data so far (the cell's schedule: RPDOs, then SYNC):
 * TPDO (transmission type 1..240): sent at every n-th SYNC, with the mapped
   objects' values at that SYNC after the RPDOs it applied. Types 0 and
   254/255 (sent on an application event or the event timer) are not sent yet.
+* An RPDO's event timer (sub 5) is its deadline: ``received_s`` and
+  ``monitored`` give the application what it checks (``canbus.canopen.drive``).
 """
 from __future__ import annotations
 
