@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import signal
 import threading
+import time
 
 import can
 import canopen
@@ -30,6 +31,11 @@ def _run_against_the_command(channel: str, session, log_path=None) -> tuple[int,
     boot-ups), and the session's end stops it (SIGTERM, its handler). Returns the exit code and ``seen``."""
     ready = threading.Event()
     seen: dict[str, object] = {}
+    before = signal.getsignal(signal.SIGTERM)
+
+    def command_running() -> bool:
+        """The command's SIGTERM handler is installed (it runs, and the signal stops it, not pytest)."""
+        return signal.getsignal(signal.SIGTERM) is not before
 
     def run_master() -> None:
         try:
@@ -39,7 +45,11 @@ def _run_against_the_command(channel: str, session, log_path=None) -> tuple[int,
             seen["error"] = exc
         finally:
             ready.set()
-            os.kill(os.getpid(), signal.SIGTERM)
+            for _ in range(1000):
+                if command_running():
+                    os.kill(os.getpid(), signal.SIGTERM)
+                    break
+                time.sleep(0.01)
 
     thread = threading.Thread(target=run_master)
     thread.start()
