@@ -155,9 +155,14 @@ def test_six_drives_of_the_command_follow_a_2_ms_csp_move_and_fault_beyond_the_l
     assert seen["fault"] & 0x4F == 0x08 and seen["reset"] & 0x4F == 0x40
 
 
-def test_nodes_profile_canopen_refuses_fd_only_flags(capsys):
-    assert cli_main(["nodes", "--profile", "canopen", "--interface", "virtual", "--inject", "drive1:drop"]) == 2
-    assert "--inject: not with --profile canopen" in capsys.readouterr().err
+@pytest.mark.parametrize("flags, message", [
+    (["--inject", "drive1:drop"], "--inject drive1:drop: with --profile canopen only the power source's"),
+    (["--sync-timeout-ms", "5"], "--sync-timeout-ms: not with --profile canopen"),
+    (["--cycle-ms", "0.5"], "--cycle-ms: whole ms in 1..255"),
+])
+def test_nodes_profile_canopen_refuses_fd_only_flags(capsys, flags, message):
+    assert cli_main(["nodes", "--profile", "canopen", "--interface", "virtual", *flags]) == 2
+    assert message in capsys.readouterr().err
 
 
 def _busload_rows(capsys, *args: str) -> dict[str, list[str]]:

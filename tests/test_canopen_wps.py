@@ -10,6 +10,7 @@ import can
 import pytest
 
 from canbus.canopen.wps import CanopenWps
+from canbus.nodes.faults import FaultSpec, parse_fault
 from canopen_bus import frame, nmt_frame, sdo_download
 
 NODE_ID = 8
@@ -20,8 +21,8 @@ ARC_ON, OFF = 2, 0
 
 
 class Source:
-    def __init__(self) -> None:
-        self.wps = CanopenWps()
+    def __init__(self, faults: tuple[FaultSpec, ...] = ()) -> None:
+        self.wps = CanopenWps(faults=faults)
         self.now_s = 0.0
         self.wps.poll(0.0)
         self.wps.on_message(nmt_frame(0x01, NODE_ID), 0.0)
@@ -84,3 +85,13 @@ def test_off_ends_the_weld_through_burnback_and_postflow_to_idle():
     states = [status(source.cycle(OFF))[0] for _ in range(1000)]
     # burnback 400 ms, then postflow 500 ms, then IDLE
     assert states[0] == 5 and states.index(6) == 400 and states.index(IDLE) == 900
+
+
+def test_an_injected_gas_fault_faults_preflow_with_emcy_ff13():
+    source = Source((parse_fault("wps:gas_fault@0.1s"),))
+    outs = [source.cycle(ARC_ON) for _ in range(101)]              # SYNCs at 0..100 ms
+    assert [status(out)[0] for out in outs[:100]] == [PREFLOW] * 100
+    assert status(outs[100])[0::5] == (FAULT, 4)                   # Wps_Fault GAS_FAULT at 100 ms
+    emcy = [m for out in outs for m in out if m.arbitration_id == 0x088]
+    # code 0xFF13, register generic + manufacturer (0x81), info the state left (PREFLOW)
+    assert [struct.unpack("<HB", m.data[:3]) + (m.data[3],) for m in emcy] == [(0xFF13, 0x81, PREFLOW)]

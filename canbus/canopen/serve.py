@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 
 import can
 
@@ -31,24 +31,40 @@ from canbus.canopen.node import CanopenNode
 from canbus.canopen.pdo import CAN_ID_MASK, MAPPING_OFFSET, RPDO_COMM, TPDO_COMM
 from canbus.canopen.wps import CanopenWps
 from canbus.nodes.drive import DriveConfig
-from canbus.nodes.faults import DRIVE_NAMES, NODE_NAMES, WPS_NAME
+from canbus.errors import UserError
+from canbus.nodes.faults import DRIVE_NAMES, NODE_NAMES, WPS_NAME, FaultKind, FaultSpec, faults_for
 from canbus.nodes.runner import DEFAULT_POLL_PERIOD_S, NodeStats, ServeResult
 from canbus.nodes.wps import WpsConfig
 
 _SYNCHRONOUS_MAX = 240
 
 
+#: The injections the CANopen nodes take: the power source's sequence faults.
+CANOPEN_FAULT_KINDS = frozenset({FaultKind.IGNITION_FAIL, FaultKind.ARC_LOSS, FaultKind.WIRE_STICK,
+                                 FaultKind.GAS_FAULT})
+
+
 def build_canopen_nodes(names: Sequence[str] = NODE_NAMES, drive_config: DriveConfig | None = None,
-                        wps_config: WpsConfig | None = None,
-                        initial_positions_rad: Sequence[float] | None = None) -> list[CanopenNode]:
-    """The CANopen nodes ``names`` (``drive1``..``drive6``, ``wps``): drives in joint order, then the WPS."""
+                        wps_config: WpsConfig | None = None, initial_positions_rad: Sequence[float] | None = None,
+                        faults: Iterable[FaultSpec] = ()) -> list[CanopenNode]:
+    """The CANopen nodes ``names`` (``drive1``..``drive6``, ``wps``): drives in joint order, then the WPS.
+
+    ``faults``: only the power source's sequence faults (``CANOPEN_FAULT_KINDS``), else ``UserError``,
+    as for a fault on a node not built."""
+    faults = tuple(faults)
+    for spec in faults:
+        if spec.kind not in CANOPEN_FAULT_KINDS:
+            raise UserError(f"--inject {spec}: with --profile canopen only the power source's "
+                            f"{', '.join(sorted(k.value for k in CANOPEN_FAULT_KINDS))}")
+        if spec.node not in names:
+            raise UserError(f"--inject {spec}: node {spec.node} is not run (--only {','.join(names)})")
     nodes: list[CanopenNode] = []
     for joint, name in enumerate(DRIVE_NAMES, start=1):
         if name in names:
             q0 = 0.0 if initial_positions_rad is None else float(initial_positions_rad[joint - 1])
             nodes.append(CanopenDrive(joint, drive_config, q0))
     if WPS_NAME in names:
-        nodes.append(CanopenWps(wps_config))
+        nodes.append(CanopenWps(wps_config, faults_for(WPS_NAME, faults)))
     return nodes
 
 

@@ -20,6 +20,7 @@ One behaviour, two wire formats: the sequence, watchdog, outputs and fault EMCYs
 """
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import replace
 
 import can
@@ -29,7 +30,7 @@ from canbus.canopen.dictionaries import wps_dictionary
 from canbus.canopen.node import CanopenNode
 from canbus.canopen.od import Value
 from canbus.ids import ArcMode
-from canbus.nodes.faults import WPS_NAME
+from canbus.nodes.faults import WPS_NAME, FaultSpec
 from canbus.nodes.wps import ArcCommand, WpsConfig, WpsSequence
 
 _RPDO1_COMM = 0x1400
@@ -41,13 +42,13 @@ _A, _V, _M_MIN = 0.1, 0.01, 0.01
 
 
 class CanopenWps(WpsSequence, CanopenNode):
-    """The power source, node 8 (see the module docstring)."""
+    """The power source, node 8 (see the module docstring), with the sequence's injected ``faults``
+    (``--inject wps:ignition_fail|arc_loss|wire_stick|gas_fault``)."""
 
-    def __init__(self, config: WpsConfig | None = None) -> None:
+    def __init__(self, config: WpsConfig | None = None, faults: Iterable[FaultSpec] = ()) -> None:
         self._base_config = self.config = config or WpsConfig()
         super().__init__(wps_dictionary(self._base_config), ids.WPS_NODE_ID, WPS_NAME)
-        self._ignition_fail = self._arc_loss = self._wire_stick = self._gas_fault = ()   # no --inject here
-        self._injects_faults = False
+        self._inject(faults)
         self._lag_gains: dict[float, tuple[float | None, ...]] = {}
         self._now_s = 0.0
         store = self.store

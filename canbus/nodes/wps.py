@@ -175,12 +175,21 @@ class WpsSequence:
     """The power source's behaviour, whatever the wire (the FD ``WpsNode`` and the CANopen node of
     ``canbus.canopen.wps``): the sequence, the watchdog, the outputs and the faults' EMCYs.
 
-    The class using it provides ``config``, ``node_id``, the fault-injection tuples
-    ``_ignition_fail``, ``_arc_loss``, ``_wire_stick``, ``_gas_fault``, ``_injects_faults``,
-    ``_lag_gains`` and ``_emcy(code, register, info)`` (its wire format).
+    The class using it provides ``config``, ``node_id``, ``_lag_gains``, room for the
+    attributes ``_inject`` and ``_reset_sequence`` set, and ``_emcy(code, register, info)``
+    (its wire format).
     """
 
     __slots__ = ()
+
+    def _inject(self, faults: Iterable[FaultSpec]) -> None:
+        """The sequence's injected faults (``FaultKind`` IGNITION_FAIL, ARC_LOSS, WIRE_STICK, GAS_FAULT)."""
+        faults = tuple(faults)
+        self._ignition_fail = tuple(f for f in faults if f.kind is FaultKind.IGNITION_FAIL)
+        self._arc_loss = tuple(f for f in faults if f.kind is FaultKind.ARC_LOSS)
+        self._wire_stick = tuple(f for f in faults if f.kind is FaultKind.WIRE_STICK)
+        self._gas_fault = tuple(f for f in faults if f.kind is FaultKind.GAS_FAULT)
+        self._injects_faults = bool(self._arc_loss or self._gas_fault)     # checked at every poll
 
     def _reset_sequence(self, now_s: float) -> None:
         """Power-on state of the sequence and the outputs."""
@@ -418,11 +427,7 @@ class WpsNode(WpsSequence, CanNode):
         self.config = cfg
         self._alive = AliveCounter(max_delta=2)
         self._handlers[ids.ARC_COMMAND_ID] = self._on_arc_command
-        self._ignition_fail = tuple(f for f in self.faults if f.kind is FaultKind.IGNITION_FAIL)
-        self._arc_loss = tuple(f for f in self.faults if f.kind is FaultKind.ARC_LOSS)
-        self._wire_stick = tuple(f for f in self.faults if f.kind is FaultKind.WIRE_STICK)
-        self._gas_fault = tuple(f for f in self.faults if f.kind is FaultKind.GAS_FAULT)
-        self._injects_faults = bool(self._arc_loss or self._gas_fault)     # checked at every poll
+        self._inject(self.faults)
         self._lag_gains: dict[float, tuple[float | None, ...]] = {}     # step length s -> the three lags' gains
         self._reset_application(0.0)
 

@@ -1,8 +1,9 @@
 """``weldemu nodes``: run the emulated drives and power source on a bus: one socket, one thread.
 
 ``--profile canopen``: the CANopen nodes (``canbus.canopen.serve``) on classic frames (no FD, no
-bit-rate switch, whatever ``--fd`` says); the flags of the FD cell's own watchdogs, clock and fault
-injection are refused there (their CANopen counterparts are objects the master sets by SDO).
+bit-rate switch, whatever ``--fd`` says); the flags of the FD cell's own watchdogs and clock are
+refused there (their CANopen counterparts are objects the master sets by SDO), and ``--inject``
+takes only the power source's sequence faults.
 """
 from __future__ import annotations
 
@@ -109,8 +110,8 @@ def _joint_degrees(text: str | None) -> list[float] | None:
     return [math.radians(v) for v in values]
 
 
-#: Flags of the FD cell only: its fault injection, SYNC clock, watchdogs and status period.
-_FD_ONLY = ("inject", "setpoint_timeout_ms", "sync_timeout_ms", "status_period_ms", "sync_period_ms")
+#: Flags of the FD cell only: its SYNC clock, watchdogs and status period.
+_FD_ONLY = ("setpoint_timeout_ms", "sync_timeout_ms", "status_period_ms", "sync_period_ms")
 
 
 def _check_canopen_flags(args: argparse.Namespace, drive_config: DriveConfig) -> None:
@@ -152,7 +153,7 @@ def main(args: argparse.Namespace) -> int:
     if args.profile == PROFILE_CANOPEN:
         _check_canopen_flags(args, drive_config)
         args.fd = False
-        nodes = build_canopen_nodes(names, drive_config, wps_config, initial_positions_rad)
+        nodes = build_canopen_nodes(names, drive_config, wps_config, initial_positions_rad, faults)
         filters = None
     else:
         nodes = build_nodes(CellCodec(), names, faults, drive_config, wps_config,
