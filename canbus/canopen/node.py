@@ -25,12 +25,13 @@ share the bus). The node interface is the FD nodes' one
 """
 from __future__ import annotations
 
+import struct
 from collections.abc import Callable
 
 import can
 
 from canbus import ids
-from canbus.canopen.dictionaries import COB_ID_INVALID
+from canbus.canopen.dictionaries import COB_ID_INVALID, ERROR_HISTORY
 from canbus.canopen.od import ObjectDictionary, Value
 from canbus.canopen.pdo import CAN_ID_MASK, RPDO_COMM, RPDO_MAPPING, TPDO_COMM, TPDO_MAPPING, PdoEngine
 from canbus.canopen.sdo import (ABORT_DEVICE_STATE, ABORT_NO_OBJECT, ABORT_NOT_MAPPABLE, ABORT_PDO_LENGTH,
@@ -55,7 +56,8 @@ class CanopenNode:
     """The CANopen slave ``node_id`` with ``dictionary`` (see the module docstring); the dictionary
     has the CiA 301 communication objects (0x1017 at least)."""
 
-    def __init__(self, dictionary: ObjectDictionary, node_id: int) -> None:
+    def __init__(self, dictionary: ObjectDictionary, node_id: int, name: str | None = None) -> None:
+        self.name = name or f"node{node_id}"
         self.node_id = node_id
         self.store = ObjectStore(dictionary, node_id)
         self.sdo = SdoServer(self.store)
@@ -63,12 +65,19 @@ class CanopenNode:
         # NmtSlave needs a period > 0; with 0x1017 = 0 its beats are dropped in poll.
         self.nmt = NmtSlave(node_id, self._heartbeat_period_s(self.store[0x1017, 0]) or 1.0)
         self._outbox: list[can.Message] = []
+        self.error_register = 0         # 0x1001, as in the last EMCY
+        self.errors: list[int] = []     # 0x1003 subs 1..: the error codes of the EMCYs sent, newest first
         for index, entry in dictionary.entries():
             key = (index, entry.subindex)
             if _in(index, _PDO_MAPPING):
                 self.store.writers[key] = self._mapping_writer(index, entry.subindex)
             elif _in(index, _PDO_COMM) and entry.subindex == 1:
                 self.store.writers[key] = self._cob_id_writer(index)
+        self.store.readers[0x1001, 0] = lambda: self.error_register
+        self.store.readers[0x1003, 0] = lambda: len(self.errors)
+        self.store.writers[0x1003, 0] = lambda value: self.errors.clear()     # the range admits 0 only
+        for sub in range(1, ERROR_HISTORY + 1):
+            self.store.readers[0x1003, sub] = lambda i=sub - 1: self.errors[i] if i < len(self.errors) else 0
         self.store.writers[0x1017, 0] = self._set_heartbeat_period
         self.store.writers[0x1019, 0] = self._set_sync_counter_overflow
 
@@ -137,11 +146,32 @@ class CanopenNode:
         elif self.nmt.operational:
             # SYNC with or without its counter byte (0x1019 says which the producer sends)
             if msg.arbitration_id == int(self.store[0x1005, 0]) & CAN_ID_MASK and len(msg.data) <= 1:
-                self._outbox += self.pdo.sync()
+                self._on_sync(now_s, msg.data[0] if msg.data else 0)
             else:
-                self.pdo.receive(msg)
+                self.pdo.receive(msg, now_s)
+
+    def _on_sync(self, now_s: float, counter: int) -> None:
+        """A SYNC in OPERATIONAL (``counter``: its counter byte, 0 without): the RPDOs that waited for
+        it, then the TPDOs due (subclasses run their application in between)."""
+        self.pdo.apply_received()
+        self._outbox += self.pdo.due_tpdos()
+
+    def _emcy(self, error_code: int, error_register: int, info: int = 0) -> None:
+        """Queue an EMCY (CiA 301: code U16, error register 0x1001, 5 manufacturer bytes ``info``)
+        on 0x1014's COB-id; sent only in PRE_OPERATIONAL and OPERATIONAL. An error (code != 0) is
+        recorded in 0x1003 in any state."""
+        self.error_register = error_register
+        if error_code:
+            self.errors = [error_code, *self.errors[:ERROR_HISTORY - 1]]
+        if self.nmt.emcy_allowed:
+            data = struct.pack("<HB", error_code, error_register) + (info & (1 << 40) - 1).to_bytes(5, "little")
+            self._outbox.append(_frame(int(self.store[0x1014, 0]) & CAN_ID_MASK, data))
+
+    def _left_operational(self) -> None:
+        """NMT left OPERATIONAL: the application's safe state (subclasses)."""
 
     def _on_nmt(self, command: int, node_id: int) -> None:
+        was_operational = self.nmt.operational
         done = self.nmt.command(command, node_id)
         if done is not None:
             self.pdo.reset()
@@ -154,6 +184,8 @@ class CanopenNode:
             self._outbox.clear()
             self.sdo = SdoServer(self.store)        # a transfer in progress ends with the reset
             self._set_heartbeat_period(self.store[0x1017, 0])
+        if was_operational and not self.nmt.operational and done is not NmtCommand.RESET_NODE:
+            self._left_operational()
 
     def poll(self, now_s: float) -> list[can.Message]:
         """The frames to send now: SDO responses, then the boot-up message or a due heartbeat."""

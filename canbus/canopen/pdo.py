@@ -11,6 +11,8 @@ Only synchronous PDOs move data so far (the cell's schedule: RPDOs, then SYNC):
 * TPDO (transmission type 1..240): sent at every n-th SYNC, with the mapped
   objects' values at that SYNC after the RPDOs it applied. Types 0 and
   254/255 (sent on an application event or the event timer) are not sent yet.
+* An RPDO's event timer (sub 5) is its deadline: ``received_s`` and
+  ``monitored`` give the application what it checks (``canbus.canopen.drive``).
 """
 from __future__ import annotations
 
@@ -40,12 +42,14 @@ class PdoEngine:
         self._rpdos = [i for i in indices if RPDO_COMM[0] <= i <= RPDO_COMM[1]]
         self._tpdos = [i for i in indices if TPDO_COMM[0] <= i <= TPDO_COMM[1]]
         self._pending: dict[int, bytes] = {}        # RPDO communication index -> data waiting for SYNC
+        self.received_s: dict[int, float] = {}      # RPDO communication index -> time of its last frame
         self._syncs: dict[int, int] = {}            # TPDO communication index -> SYNCs since it was sent
 
     def reset(self) -> None:
         """Forget received data and SYNC counts (NMT state changes and resets)."""
         self._pending.clear()
         self._syncs.clear()
+        self.received_s.clear()
 
     def _valid_id(self, comm_index: int) -> int | None:
         cob_id = int(self.store[comm_index, 1])
@@ -56,10 +60,20 @@ class PdoEngine:
         entries = (int(self.store[map_index, s]) for s in range(1, int(self.store[map_index, 0]) + 1))
         return [(e >> 16, (e >> 8) & 0xFF, (e & 0xFF) // 8) for e in entries]
 
-    def receive(self, msg: can.Message) -> bool:
+    def monitored(self) -> list[tuple[int, float]]:
+        """The valid RPDOs with deadline monitoring (sub 5 != 0): (communication index, deadline s)."""
+        return [(c, int(self.store[c, 5]) * 1e-3) for c in self._rpdos
+                if self._valid_id(c) is not None and int(self.store[c, 5])]
+
+    def waiting(self, comm_index: int) -> bool:
+        """Whether synchronous RPDO ``comm_index`` has data for the next SYNC."""
+        return comm_index in self._pending
+
+    def receive(self, msg: can.Message, now_s: float) -> bool:
         """Take ``msg`` if it is one of the node's RPDOs; returns whether it was."""
         for comm_index in self._rpdos:
             if self._valid_id(comm_index) == msg.arbitration_id:
+                self.received_s[comm_index] = now_s
                 if int(self.store[comm_index, 2]) <= _SYNCHRONOUS_MAX:
                     self._pending[comm_index] = bytes(msg.data)
                 else:
@@ -79,11 +93,14 @@ class PdoEngine:
                 pass        # a refused value keeps the object's value
             offset += size
 
-    def sync(self) -> list[can.Message]:
-        """A SYNC: apply the waiting RPDOs, then return the TPDOs due at this SYNC."""
+    def apply_received(self) -> None:
+        """At a SYNC, first: write the RPDOs that waited for it."""
         for comm_index in sorted(self._pending):
             self._write(comm_index, self._pending[comm_index])
         self._pending.clear()
+
+    def due_tpdos(self) -> list[can.Message]:
+        """At a SYNC, after the application has run: the TPDOs due at this SYNC."""
         out = []
         for comm_index in self._tpdos:
             can_id = self._valid_id(comm_index)
