@@ -10,7 +10,7 @@ import serial
 
 from canbus.bus import open_bus
 from canbus.codec import CellCodec
-from canbus.io import FrameRecorder, read_log
+from canbus.io import LOG_EPOCH_S, FrameRecorder, read_log
 from canbus.nodes.runner import LockstepRunner
 from firmware_py.clock import LockstepClock
 from firmware_py.console.port import PtyPort
@@ -115,11 +115,13 @@ class Cell:
         return text.split("\r\n")[:-1]
 
     def frames(self) -> list[can.Message]:
-        """Every frame logged so far (the recording ends here)."""
+        """Every frame logged so far (the recording ends here), stamped in emulated time from 0."""
         if self.ctrl.recorder is not None:
             self.recorder.stop()
             self.ctrl.recorder = None
             self._frames = list(read_log(self.log_path))
+            for msg in self._frames:
+                msg.timestamp -= LOG_EPOCH_S
         return self._frames
 
     def close(self) -> None:
@@ -138,7 +140,7 @@ def make_cell(directory: Path, extra: str = "", service_kwargs: dict | None = No
     clock = LockstepClock(plan.program.motion.tick_s, hand_off=runner.step)
     ctrl = Controller(plan, bus, clock, codec=codec)
     log_path = directory / "frames.log"
-    recorder = FrameRecorder(log_path, clock=ctrl.now_s)
+    recorder = FrameRecorder(log_path, clock=lambda: LOG_EPOCH_S + ctrl.now_s())     # as weldemu.cell logs
     ctrl.recorder = recorder
     clock.start()
     port = PtyPort()
