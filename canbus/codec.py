@@ -261,6 +261,7 @@ class CellCodec:
                               **{frame_id: values for frame_id, (_, values) in self._df_values.items()}}
         fe = self.db.get_message_by_name("DriveFeedback1").get_signal_by_name("DF1_FollowingError")
         self._fe_limits_rad = (fe.minimum, fe.maximum)
+        self._frame_decoders: dict[int, Callable[[can.Message], tuple | None] | None] = {}
 
     # -- lookup ---------------------------------------------------------
     def message(self, name: str) -> Message:
@@ -430,6 +431,22 @@ class CellCodec:
             outcome = self._checked_outcome(msg, wanted, what)
             fields = tuple(outcome.signals[name] for name in signal_names)
         return fields
+
+    def frame_decoder(self, frame_id: int) -> Callable[[can.Message], tuple | None] | None:
+        """The typed decoder of every signal of DBC message ``frame_id``, for a log reader's per-frame loop.
+
+        It returns the values of ``decode(msg, decode_choices=False)``, in the DBC's signal order, for
+        a frame that passes every check, else ``None`` (then ``decode`` names the rejection).
+        ``None`` for an id not in the DBC or a layout the typed decoders cannot handle (multiplexed,
+        big-endian, float signals: ``decode`` serves those).
+        """
+        if frame_id not in self._frame_decoders:
+            layout = self._by_id.get(frame_id)
+            decoder = None
+            if layout is not None and layout.checked is not None:
+                decoder = payload_codec(layout.message, layout.checked.signal_names, layout.crc_slice)[0]
+            self._frame_decoders[frame_id] = decoder
+        return self._frame_decoders[frame_id]
 
     # -- fast tick paths ------------------------------------------------
     def encode_joint_setpoints(self, positions_rad: Sequence[float], ctrl: Sequence[int], counter: int,

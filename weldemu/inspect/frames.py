@@ -14,15 +14,29 @@ frame's position in the file, 0-based: the order a receiver saw frames in,
 which the answer matching uses because emulated logs stamp a tick's frames
 with equal times). Frames a receiver would drop are counted by reason, not
 decoded.
+
+Streaming: a frame's values go into flat growable arrays of its message
+(``array.array``: one C call per frame, no per-frame objects kept), through
+the codec's typed decoder of the message (:meth:`CellCodec.frame_decoder`,
+the C payload codec); every ``CHUNK_FRAMES`` frames those are turned into
+numpy column chunks and emptied, so the growable arrays stay small and the
+tables grow at their final size. Columns of scaled signals are float64, of
+integer signals the smallest integer dtype holding the signal's DBC value
+range (a counter is uint8): equal values to cantools' decode, a fraction of
+the memory. A multiplexed message is refused (its signals vary per frame).
 """
 from __future__ import annotations
 
-from collections import Counter, defaultdict
+import itertools
+from array import array
+from collections import Counter
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import can
 import numpy as np
+from cantools.database.can import Message, Signal
 from numpy.typing import NDArray
 
 from canbus.codec import CellCodec, FrameRejected
@@ -31,6 +45,7 @@ from canbus.io import read_log
 
 Table = dict[str, NDArray]
 MAX_REJECTION_EXAMPLES = 5
+CHUNK_FRAMES = 1 << 16       # frames between moves into column chunks: bounds the growable arrays
 
 
 @dataclass
@@ -66,51 +81,131 @@ def _name_of(codec: CellCodec, msg: can.Message) -> str:
     return f"0x{msg.arbitration_id:0{width}X} (not in DBC)"
 
 
+def _integer_range(signal: Signal) -> tuple[int, int]:
+    """(lowest, highest) value of an integer signal: its raw field's range, scaled."""
+    raw_low, raw_high = ((-(1 << (signal.length - 1)), (1 << (signal.length - 1)) - 1) if signal.is_signed
+                         else (0, (1 << signal.length) - 1))
+    low, high = sorted((raw_low * signal.scale + signal.offset, raw_high * signal.scale + signal.offset))
+    return low, high
+
+
+def _column_dtype(signal: Signal, value: object) -> np.dtype:
+    """float64 for a scaled signal (``value``, its first decoded value, is a float), else the smallest
+    integer dtype holding :func:`_integer_range`."""
+    if not isinstance(value, int):
+        return np.dtype(np.float64)
+    low, high = _integer_range(signal)
+    return np.result_type(np.min_scalar_type(low), np.min_scalar_type(high))
+
+
+class _Rows:
+    """One message's decoded frames: the current chunk in flat growable arrays, earlier ones as columns."""
+
+    def __init__(self, message: Message, first_values: tuple) -> None:
+        if message.is_multiplexed():
+            raise UserError(f"dbc: {message.name} is multiplexed: inspect decodes fixed layouts only")
+        self.signals = tuple(signal.name for signal in message.signals)
+        self.dtypes = tuple(_column_dtype(sg, v) for sg, v in zip(message.signals, first_values))
+        integers = all(dtype.kind in "iu" for dtype in self.dtypes)
+        # Values of a frame share one array: doubles beside a scaled signal (exact integers to 2**53).
+        exact = (1 << 63) - 1 if integers else 1 << 53
+        for signal, dtype in zip(message.signals, self.dtypes):
+            if dtype.kind in "iu" and max(map(abs, _integer_range(signal))) > exact:
+                raise UserError(f"dbc: {message.name}.{signal.name}: a {signal.length}-bit integer does not fit "
+                                f"inspect's columns")
+        self.stamps_s = array("d")            # timestamps as in the file
+        self.positions = array("q")
+        self.values = array("q" if integers else "d")     # row-major, len(signals) per frame
+        self.chunks: list[list[NDArray]] = [[] for _ in range(len(self.signals) + 2)]   # t_s, index, signals
+
+    def add(self, timestamp: float, index: int, values: Iterable[object]) -> None:
+        self.stamps_s.append(timestamp)
+        self.positions.append(index)
+        self.values.extend(values)
+
+    def flush(self, start_s: float) -> None:
+        """Move the growable arrays into column chunks (``t_s`` from ``start_s``) and empty them."""
+        if not self.stamps_s:
+            return
+        for chunk, column in zip(self.chunks, self._columns(start_s)):
+            chunk.append(column)
+        del self.stamps_s[:], self.positions[:], self.values[:]
+
+    def _columns(self, start_s: float) -> list[NDArray]:
+        """Copies of the growable arrays' contents as columns (no view of them outlives the call)."""
+        rows = np.frombuffer(self.values, dtype=self.values.typecode).reshape(len(self.stamps_s), -1)
+        return [np.frombuffer(self.stamps_s) - start_s, np.array(self.positions, dtype=np.int64),
+                *(rows[:, k].astype(dtype) for k, dtype in enumerate(self.dtypes))]
+
+    def table(self) -> Table:
+        """The columns (call after the last :meth:`flush`); the chunks are released."""
+        table: Table = {}
+        for name in ("t_s", "index", *self.signals):
+            chunks = self.chunks.pop(0)
+            table[name] = chunks[0] if len(chunks) == 1 else np.concatenate(chunks)
+            chunks.clear()
+        return table
+
+
 def decode_log(path: str | Path, codec: CellCodec) -> LogData:
     """Read ``path`` and decode every frame with ``codec``.
 
     Raises ``UserError`` for a missing file, an unknown format or a file
     python-can cannot parse.
     """
-    rows: dict[str, list[tuple[object, ...]]] = defaultdict(list)   # (t_s, index, *signal values)
-    signal_names: dict[str, tuple[str, ...]] = {}
-    counts: Counter[str] = Counter()
+    rows: dict[str, _Rows] = {}
+    # frame id -> (typed decoder, its message's rows.add): the loop of almost every frame
+    fast: dict[int, tuple[Callable[[can.Message], tuple | None], Callable[[float, int, Iterable], None]]] = {}
+    counts: Counter[str] = Counter()          # rejected frames here; accepted ones are added at the end
     rejected: Counter[str] = Counter()
     examples: list[str] = []
     error_frames = 0
-    start_s = last_t_s = 0.0
-    index = -1
+    start_s = last_s = 0.0
+    index, msg = -1, None
     try:
-        for index, msg in enumerate(read_log(path)):
-            if index == 0:
-                start_s = msg.timestamp
-            t_s = last_t_s = msg.timestamp - start_s
-            if msg.is_error_frame:
-                error_frames += 1
-                continue
-            name = _name_of(codec, msg)
-            counts[name] += 1
-            try:
-                decoded_name, signals = codec.decode(msg, decode_choices=False)
-            except FrameRejected as exc:
-                rejected[exc.rejection.reason.value] += 1
-                if len(examples) < MAX_REJECTION_EXAMPLES:
-                    examples.append(f"t={t_s:.6f} s: {exc.rejection.detail}")
-                continue
-            signal_names.setdefault(decoded_name, tuple(signals))
-            rows[decoded_name].append((t_s, index, *signals.values()))
+        frames = read_log(path)
+        first = next(frames, None)
+        if first is not None:
+            start_s = first.timestamp
+            frames = itertools.chain((first,), frames)
+        chunk_start = 0
+        while True:
+            for index, msg in zip(range(chunk_start, chunk_start + CHUNK_FRAMES), frames):
+                entry = fast.get(msg.arbitration_id)
+                if entry is not None:
+                    values = entry[0](msg)
+                    if values is not None:
+                        entry[1](msg.timestamp, index, values)
+                        continue
+                if msg.is_error_frame:
+                    error_frames += 1
+                    continue
+                try:
+                    name, signals = codec.decode(msg, decode_choices=False)
+                except FrameRejected as exc:
+                    counts[_name_of(codec, msg)] += 1
+                    rejected[exc.rejection.reason.value] += 1
+                    if len(examples) < MAX_REJECTION_EXAMPLES:
+                        examples.append(f"t={msg.timestamp - start_s:.6f} s: {exc.rejection.detail}")
+                    continue
+                if name not in rows:
+                    rows[name] = _Rows(codec.message(name), tuple(signals.values()))
+                    decoder = codec.frame_decoder(msg.arbitration_id)
+                    if decoder is not None:
+                        fast[msg.arbitration_id] = (decoder, rows[name].add)
+                rows[name].add(msg.timestamp, index, signals.values())
+            for r in rows.values():
+                r.flush(start_s)
+            if index + 1 < chunk_start + CHUNK_FRAMES:
+                break
+            chunk_start += CHUNK_FRAMES
+        if msg is not None:
+            last_s = msg.timestamp - start_s
     except UserError:
         raise
     except (OSError, ValueError, EOFError, UnicodeDecodeError) as exc:
         raise UserError(f"log: cannot read {path}: {exc}") from None
-    tables = {name: _columns(r, signal_names[name]) for name, r in rows.items()}
-    return LogData(Path(path), index + 1, start_s, last_t_s, tables, counts, rejected, examples, error_frames)
-
-
-def _columns(rows: list[tuple[object, ...]], signals: tuple[str, ...]) -> Table:
-    """Rows (t_s, index, *values in ``signals`` order; cantools keeps the DBC order) as columns."""
-    columns = list(zip(*rows))
-    table: Table = {"t_s": np.array(columns[0], dtype=float), "index": np.array(columns[1], dtype=np.int64)}
-    for name, values in zip(signals, columns[2:]):
-        table[name] = np.array(values)
-    return table
+    tables = {name: r.table() for name, r in rows.items()}
+    for name, table in tables.items():
+        counts[name] += len(table["t_s"])
+    return LogData(Path(path), index + 1, start_s, last_s, tables, counts, rejected, examples, error_frames)

@@ -65,6 +65,7 @@ HYSTERESIS = 0.25             # of the half range, for the centre crossings
 DWELL_BAND = 0.0025           # δ as a fraction of the cycle amplitude: 4δ within the shortest corner blends
 DWELL_BAND_MIN_MM = 0.005     # above the FK noise of 1 µrad joint quantisation
 MIN_SAMPLES = 10
+FK_CHUNK_SAMPLES = 1 << 15    # per fk_batch call: it holds (N, 6, 4, 4) link transforms, 768 bytes a sample
 
 
 @dataclass(frozen=True)
@@ -85,8 +86,12 @@ class TcpPath:
 def _fk_path(source: str, t_s: Array, q_rad: Array, robot: DHRobot) -> TcpPath | None:
     if len(t_s) == 0:
         return None
-    poses = robot.fk_batch(q_rad)
-    return TcpPath(source, t_s, q_rad, poses[:, :3, 3] * M_TO_MM, poses[:, :3, 2])
+    pos_mm, tool_z = np.empty((len(q_rad), 3)), np.empty((len(q_rad), 3))
+    for start in range(0, len(q_rad), FK_CHUNK_SAMPLES):
+        rows = slice(start, start + FK_CHUNK_SAMPLES)
+        poses = robot.fk_batch(q_rad[rows])
+        pos_mm[rows], tool_z[rows] = poses[:, :3, 3] * M_TO_MM, poses[:, :3, 2]
+    return TcpPath(source, t_s, q_rad, pos_mm, tool_z)
 
 
 def setpoint_path(data: LogData, robot: DHRobot) -> TcpPath | None:
@@ -94,7 +99,7 @@ def setpoint_path(data: LogData, robot: DHRobot) -> TcpPath | None:
     sp = data.table("JointSetpoints")
     if len(sp["t_s"]) == 0:
         return None
-    q = np.stack([sp[f"SP_J{j}"] for j in range(1, ids.JOINT_COUNT + 1)], axis=1).astype(float)
+    q = np.stack([sp[f"SP_J{j}"] for j in range(1, ids.JOINT_COUNT + 1)], axis=1, dtype=float)
     return _fk_path("JointSetpoints", sp["t_s"], q, robot)
 
 
@@ -109,7 +114,7 @@ def feedback_path(data: LogData, robot: DHRobot) -> TcpPath | None:
         row = match_answers(sync, df, f"DF{j}_Counter")
         ok &= row >= 0
         columns.append(df[f"DF{j}_ActualPos"][np.maximum(row, 0)] if len(df["t_s"]) else np.zeros(len(row)))
-    q = np.stack(columns, axis=1).astype(float)[ok]
+    q = np.stack(columns, axis=1, dtype=float)[ok]
     return _fk_path("DriveFeedback", sync["t_s"][ok], q, robot)
 
 
