@@ -71,6 +71,7 @@ def inspect_log(path: str | Path, robot: DHRobot, program: Program | None = None
     """Inspect the log at ``path``; ``robot`` (with its tool) turns joints into TCP poses."""
     codec = CellCodec(dbc_path)
     data = decode_log(path, codec)
+    bus, faults = summarize(data), fault_report(data, codec.db)    # before the paths: a lower memory peak
     timeline = arc_timeline(data)
     sp_path, fb_path = setpoint_path(data, robot), feedback_path(data, robot)
     chord = sp_path or fb_path
@@ -83,5 +84,5 @@ def inspect_log(path: str | Path, robot: DHRobot, program: Program | None = None
             continue
         measured[p.source] = _measure(p, passes, jobs)
         overall[p.source] = weave_figures([s for pm in measured[p.source] for s in pm.stitches])
-    return Inspection(data, summarize(data), timeline, passes, fault_report(data, codec.db), robot, program,
-                      jobs, sp_path, fb_path, measured, overall)
+    return Inspection(data, bus, timeline, passes, faults, robot, program, jobs, sp_path, fb_path, measured,
+                      overall)

@@ -9,18 +9,18 @@ are their integers, positions rad, currents A, voltages V.
 Result: one :class:`Table` per DBC message name. A table holds one numpy
 column per signal plus ``t_s`` (s from the log's first frame, whose own
 timestamp is ``LogData.start_s``: a weldemu log's emulated epoch, a candump
-capture's Unix time) and ``index`` (the
+capture's Unix time) and ``index`` (uint32, the
 frame's position in the file, 0-based: the order a receiver saw frames in,
 which the answer matching uses because emulated logs stamp a tick's frames
 with equal times). Frames a receiver would drop are counted by reason, not
 decoded.
 
-Streaming: a frame's values go into flat growable arrays of its message
+Streaming: a frame's values go into a flat growable array of its message
 (``array.array``: one C call per frame, no per-frame objects kept), through
 the codec's typed decoder of the message (:meth:`CellCodec.frame_decoder`,
-the C payload codec); every ``CHUNK_FRAMES`` frames those are turned into
-numpy column chunks and emptied, so the growable arrays stay small and the
-tables grow at their final size. Columns of scaled signals are float64, of
+the C payload codec); every ``CHUNK_FRAMES`` frames those rows are appended
+to typed growable columns and emptied, so the row arrays stay small and the
+columns grow at their final size, in place. Columns of scaled signals are float64, of
 integer signals the smallest integer dtype holding the signal's DBC value
 range (a counter is uint8): equal values to cantools' decode, a fraction of
 the memory. A multiplexed message is refused (its signals vary per frame).
@@ -45,7 +45,8 @@ from canbus.io import read_log
 
 Table = dict[str, NDArray]
 MAX_REJECTION_EXAMPLES = 5
-CHUNK_FRAMES = 1 << 16       # frames between moves into column chunks: bounds the growable arrays
+MAX_FRAMES = 1 << 32         # the index column is uint32
+CHUNK_FRAMES = 1 << 16       # frames between moves of the rows into the columns: bounds the row arrays
 
 
 @dataclass
@@ -68,7 +69,7 @@ class LogData:
 
     def table(self, name: str) -> Table:
         """Columns of message ``name``; an empty table (every column length 0) if absent."""
-        return self.tables.get(name, {"t_s": np.zeros(0), "index": np.zeros(0, dtype=np.int64)})
+        return self.tables.get(name, {"t_s": np.zeros(0), "index": np.zeros(0, dtype=np.uint32)})
 
 
 def _name_of(codec: CellCodec, msg: can.Message) -> str:
@@ -113,37 +114,41 @@ class _Rows:
             if dtype.kind in "iu" and max(map(abs, _integer_range(signal))) > exact:
                 raise UserError(f"dbc: {message.name}.{signal.name}: a {signal.length}-bit integer does not fit "
                                 f"inspect's columns")
-        self.stamps_s = array("d")            # timestamps as in the file
-        self.positions = array("q")
+        self.stamps_s = array("d")            # timestamps as in the file (t_s at the end)
+        self.positions = array("I")
         self.values = array("q" if integers else "d")     # row-major, len(signals) per frame
-        self.chunks: list[list[NDArray]] = [[] for _ in range(len(self.signals) + 2)]   # t_s, index, signals
+        # The columns grow in place (realloc: no copies, no freed chunks left behind) and become numpy
+        # arrays without a copy at the end.
+        self.columns = [array("d"), array("I"), *(array(dtype.char) for dtype in self.dtypes)]
 
     def add(self, timestamp: float, index: int, values: Iterable[object]) -> None:
         self.stamps_s.append(timestamp)
         self.positions.append(index)
         self.values.extend(values)
 
-    def flush(self, start_s: float) -> None:
-        """Move the growable arrays into column chunks (``t_s`` from ``start_s``) and empty them."""
+    def appenders(self) -> tuple[Callable[[float], None], Callable[[int], None], Callable[[Iterable], None]]:
+        """:meth:`add` as its three calls (timestamp, index, values), for the per-frame loop."""
+        return self.stamps_s.append, self.positions.append, self.values.extend
+
+    def flush(self) -> None:
+        """Append the row arrays' contents to the columns and empty them."""
         if not self.stamps_s:
             return
-        for chunk, column in zip(self.chunks, self._columns(start_s)):
-            chunk.append(column)
+        self.columns[0].extend(self.stamps_s)
+        self.columns[1].extend(self.positions)
+        rows = np.frombuffer(self.values, dtype=self.values.typecode).reshape(len(self.stamps_s), -1)
+        for k, (column, dtype) in enumerate(zip(self.columns[2:], self.dtypes)):
+            column.frombytes(memoryview(rows[:, k].astype(dtype)).cast("B"))
+        del rows      # a view: the arrays cannot shrink while it lives
         del self.stamps_s[:], self.positions[:], self.values[:]
 
-    def _columns(self, start_s: float) -> list[NDArray]:
-        """Copies of the growable arrays' contents as columns (no view of them outlives the call)."""
-        rows = np.frombuffer(self.values, dtype=self.values.typecode).reshape(len(self.stamps_s), -1)
-        return [np.frombuffer(self.stamps_s) - start_s, np.array(self.positions, dtype=np.int64),
-                *(rows[:, k].astype(dtype) for k, dtype in enumerate(self.dtypes))]
-
-    def table(self) -> Table:
-        """The columns (call after the last :meth:`flush`); the chunks are released."""
-        table: Table = {}
-        for name in ("t_s", "index", *self.signals):
-            chunks = self.chunks.pop(0)
-            table[name] = chunks[0] if len(chunks) == 1 else np.concatenate(chunks)
-            chunks.clear()
+    def table(self, start_s: float) -> Table:
+        """The columns as numpy arrays over the same memory, ``t_s`` from ``start_s`` (call after the
+        last :meth:`flush`)."""
+        dtypes = (np.dtype(np.float64), np.dtype(np.uint32), *self.dtypes)
+        table = {name: np.frombuffer(column, dtype=dtype)
+                 for name, column, dtype in zip(("t_s", "index", *self.signals), self.columns, dtypes)}
+        table["t_s"] -= start_s
         return table
 
 
@@ -154,8 +159,8 @@ def decode_log(path: str | Path, codec: CellCodec) -> LogData:
     python-can cannot parse.
     """
     rows: dict[str, _Rows] = {}
-    # frame id -> (typed decoder, its message's rows.add): the loop of almost every frame
-    fast: dict[int, tuple[Callable[[can.Message], tuple | None], Callable[[float, int, Iterable], None]]] = {}
+    # frame id -> (typed decoder, its message's rows.appenders()): the loop of almost every frame
+    fast: dict[int, tuple[Callable[[can.Message], tuple | None], Callable, Callable, Callable]] = {}
     counts: Counter[str] = Counter()          # rejected frames here; accepted ones are added at the end
     rejected: Counter[str] = Counter()
     examples: list[str] = []
@@ -170,12 +175,17 @@ def decode_log(path: str | Path, codec: CellCodec) -> LogData:
             frames = itertools.chain((first,), frames)
         chunk_start = 0
         while True:
+            if chunk_start + CHUNK_FRAMES > MAX_FRAMES:
+                raise UserError(f"log: {path} has more than {MAX_FRAMES} frames (inspect numbers them in 32 bits)")
             for index, msg in zip(range(chunk_start, chunk_start + CHUNK_FRAMES), frames):
                 entry = fast.get(msg.arbitration_id)
                 if entry is not None:
-                    values = entry[0](msg)
+                    decode, stamp, place, extend = entry
+                    values = decode(msg)
                     if values is not None:
-                        entry[1](msg.timestamp, index, values)
+                        stamp(msg.timestamp)
+                        place(index)
+                        extend(values)
                         continue
                 if msg.is_error_frame:
                     error_frames += 1
@@ -192,10 +202,10 @@ def decode_log(path: str | Path, codec: CellCodec) -> LogData:
                     rows[name] = _Rows(codec.message(name), tuple(signals.values()))
                     decoder = codec.frame_decoder(msg.arbitration_id)
                     if decoder is not None:
-                        fast[msg.arbitration_id] = (decoder, rows[name].add)
+                        fast[msg.arbitration_id] = (decoder, *rows[name].appenders())
                 rows[name].add(msg.timestamp, index, signals.values())
             for r in rows.values():
-                r.flush(start_s)
+                r.flush()
             if index + 1 < chunk_start + CHUNK_FRAMES:
                 break
             chunk_start += CHUNK_FRAMES
@@ -205,7 +215,7 @@ def decode_log(path: str | Path, codec: CellCodec) -> LogData:
         raise
     except (OSError, ValueError, EOFError, UnicodeDecodeError) as exc:
         raise UserError(f"log: cannot read {path}: {exc}") from None
-    tables = {name: r.table() for name, r in rows.items()}
+    tables = {name: r.table(start_s) for name, r in rows.items()}
     for name, table in tables.items():
         counts[name] += len(table["t_s"])
     return LogData(Path(path), index + 1, start_s, last_s, tables, counts, rejected, examples, error_frames)

@@ -45,6 +45,7 @@ Weave, per cycle (``measure_cycles``)
 from __future__ import annotations
 
 import itertools
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -65,7 +66,7 @@ HYSTERESIS = 0.25             # of the half range, for the centre crossings
 DWELL_BAND = 0.0025           # δ as a fraction of the cycle amplitude: 4δ within the shortest corner blends
 DWELL_BAND_MIN_MM = 0.005     # above the FK noise of 1 µrad joint quantisation
 MIN_SAMPLES = 10
-FK_CHUNK_SAMPLES = 1 << 15    # per fk_batch call: it holds (N, 6, 4, 4) link transforms, 768 bytes a sample
+FK_CHUNK_SAMPLES = 1 << 13    # rows per fk_batch call
 
 
 @dataclass(frozen=True)
@@ -74,7 +75,6 @@ class TcpPath:
 
     source: str          # "JointSetpoints" or "DriveFeedback"
     t_s: Array           # (N,)
-    q_rad: Array         # (N, 6)
     pos_mm: Array        # (N, 3)
     tool_z: Array        # (N, 3) unit tool z (torch axis), base frame
 
@@ -83,24 +83,26 @@ class TcpPath:
         return slice(int(np.searchsorted(self.t_s, t0_s, "left")), int(np.searchsorted(self.t_s, t1_s, "right")))
 
 
-def _fk_path(source: str, t_s: Array, q_rad: Array, robot: DHRobot) -> TcpPath | None:
+def _fk_path(source: str, t_s: Array, joints_rad: Callable[[slice], Array], robot: DHRobot) -> TcpPath | None:
+    """FK of the rows at ``t_s``; ``joints_rad(rows)`` gives a slice of rows' (n, 6) joint angles (rad).
+    A chunk of rows at a time: fk_batch's intermediates are 768 bytes a row, and no (N, 6) copy of the
+    joints is made."""
     if len(t_s) == 0:
         return None
-    pos_mm, tool_z = np.empty((len(q_rad), 3)), np.empty((len(q_rad), 3))
-    for start in range(0, len(q_rad), FK_CHUNK_SAMPLES):
+    pos_mm, tool_z = np.empty((len(t_s), 3)), np.empty((len(t_s), 3))
+    for start in range(0, len(t_s), FK_CHUNK_SAMPLES):
         rows = slice(start, start + FK_CHUNK_SAMPLES)
-        poses = robot.fk_batch(q_rad[rows])
+        poses = robot.fk_batch(joints_rad(rows))
         pos_mm[rows], tool_z[rows] = poses[:, :3, 3] * M_TO_MM, poses[:, :3, 2]
-    return TcpPath(source, t_s, q_rad, pos_mm, tool_z)
+    return TcpPath(source, t_s, pos_mm, tool_z)
 
 
 def setpoint_path(data: LogData, robot: DHRobot) -> TcpPath | None:
     """FK of every JointSetpoints frame (None if the log has none)."""
     sp = data.table("JointSetpoints")
-    if len(sp["t_s"]) == 0:
-        return None
-    q = np.stack([sp[f"SP_J{j}"] for j in range(1, ids.JOINT_COUNT + 1)], axis=1, dtype=float)
-    return _fk_path("JointSetpoints", sp["t_s"], q, robot)
+    return _fk_path("JointSetpoints", sp["t_s"],
+                    lambda rows: np.stack([sp[f"SP_J{j}"][rows] for j in range(1, ids.JOINT_COUNT + 1)], axis=1),
+                    robot)
 
 
 def feedback_path(data: LogData, robot: DHRobot) -> TcpPath | None:
@@ -108,14 +110,17 @@ def feedback_path(data: LogData, robot: DHRobot) -> TcpPath | None:
     sync = data.table("SYNC")
     if len(sync["t_s"]) == 0:
         return None
-    columns, ok = [], np.ones(len(sync["t_s"]), dtype=bool)
+    # int32 rows (a log's frames number < 2**32, a drive's far fewer): half the memory of long logs
+    answers, ok = [], np.ones(len(sync["t_s"]), dtype=bool)
     for j in range(1, ids.JOINT_COUNT + 1):
-        df = data.table(f"DriveFeedback{j}")
-        row = match_answers(sync, df, f"DF{j}_Counter")
-        ok &= row >= 0
-        columns.append(df[f"DF{j}_ActualPos"][np.maximum(row, 0)] if len(df["t_s"]) else np.zeros(len(row)))
-    q = np.stack(columns, axis=1, dtype=float)[ok]
-    return _fk_path("DriveFeedback", sync["t_s"][ok], q, robot)
+        answers.append(match_answers(sync, data.table(f"DriveFeedback{j}"), f"DF{j}_Counter").astype(np.int32))
+        ok &= answers[-1] >= 0
+    if not ok.any():   # a drive never answered: its table may be empty
+        return None
+    answers = [row[ok] for row in answers]
+    positions = [data.table(f"DriveFeedback{j}")[f"DF{j}_ActualPos"] for j in range(1, ids.JOINT_COUNT + 1)]
+    return _fk_path("DriveFeedback", sync["t_s"][ok],
+                    lambda rows: np.stack([q[row[rows]] for q, row in zip(positions, answers)], axis=1), robot)
 
 
 def chord_deviation_mm(path: TcpPath, t0_s: float, t1_s: float) -> float | None:
