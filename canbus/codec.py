@@ -15,7 +15,8 @@
   ``encode_drive_feedback`` use an encoder generated from the same layout
   (``canbus.packer``, bit-exact with cantools);
   ``decode_joint_setpoints``/``decode_drive_feedback`` return plain numbers
-  in named tuples.
+  in named tuples. ``frame_decoder(frame_id)`` is the same typed path over
+  every signal of any DBC message, for a log reader's per-frame loop.
 
 Speed (the decisions are in docs/run_speed.md): ``encode`` first tries a
 packer generated from the DBC layout (``canbus.packer.SignalPacker``) that
