@@ -110,7 +110,7 @@ def feedback_path(data: LogData, robot: DHRobot) -> TcpPath | None:
     sync = data.table("SYNC")
     if len(sync["t_s"]) == 0:
         return None
-    # int32 rows (a log's frames number < 2**32, a drive's far fewer): half the memory of long logs
+    # int32 answer rows halve their memory (a drive's table of 2**31 rows would take ~75 GB of columns)
     answers, ok = [], np.ones(len(sync["t_s"]), dtype=bool)
     for j in range(1, ids.JOINT_COUNT + 1):
         answers.append(match_answers(sync, data.table(f"DriveFeedback{j}"), f"DF{j}_Counter").astype(np.int32))
