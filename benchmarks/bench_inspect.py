@@ -87,7 +87,7 @@ def bench(log: Path, program: Path, repeats: int) -> None:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description="weldemu inspect against python -m cantools decode over the same log")
     parser.add_argument("--log", type=Path, help="an existing log of PROGRAM (default: make one)")
     parser.add_argument("--program", type=Path, default=DEFAULT_PROGRAM, help="the program (default: %(default)s)")
     parser.add_argument("--repeats", type=int, default=3, help="runs of each command (default: %(default)s)")
