@@ -108,18 +108,22 @@ def match_answers(sync: Table, answer: Table, counter: str) -> NDArray[np.int64]
     if n_sync == 0 or len(answer["t_s"]) == 0:
         return out
     big = int(max(sync["index"].max(), answer["index"].max())) + 1
+    # Temporaries are dropped or reused as soon as possible: on a long log each is n_sync int64s.
     keys = answer[counter].astype(np.int64) * big + answer["index"]
     order = np.argsort(keys, kind="stable")
     sorted_keys = keys[order]
-    sync_keys = sync["SYNC_Counter"].astype(np.int64) * big + sync["index"]
-    pos = np.searchsorted(sorted_keys, sync_keys, side="right")
+    del keys
+    sync_counter = sync["SYNC_Counter"].astype(np.int64)
+    pos = np.searchsorted(sorted_keys, sync_counter * big + sync["index"], side="right")
     ok = pos < len(sorted_keys)
-    cand = np.where(ok, sorted_keys[np.minimum(pos, len(sorted_keys) - 1)], -1)
-    same_counter = ok & (cand // big == sync["SYNC_Counter"].astype(np.int64))
+    np.minimum(pos, len(sorted_keys) - 1, out=pos)
+    cand = np.where(ok, sorted_keys[pos], -1)
+    del sorted_keys
+    ok &= cand // big == sync_counter                     # the same counter
     window_end = np.full(n_sync, np.iinfo(np.int64).max)
     window_end[:-ANSWER_WINDOW] = sync["index"][ANSWER_WINDOW:]
-    hit = same_counter & (cand % big < window_end)
-    out[hit] = order[np.minimum(pos, len(sorted_keys) - 1)][hit]
+    ok &= cand % big < window_end                          # before the SYNC ANSWER_WINDOW later
+    out[ok] = order[pos[ok]]
     return out
 
 
