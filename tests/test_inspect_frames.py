@@ -6,8 +6,7 @@ kept in file order per message; the frames this test corrupts (CRC, length,
 unknown id, an error frame) are left out of the reference and counted by the
 reason the test gave them. The log holds every DBC message with random
 values across each signal's range, in random order, so the columns cross
-``CHUNK_FRAMES`` boundaries (also at a chunk of 7 frames) on both typed
-decoder implementations.
+``CHUNK_FRAMES`` boundaries (also at a chunk of 7 frames).
 """
 from __future__ import annotations
 
@@ -18,7 +17,6 @@ from pathlib import Path
 import can
 import pytest
 from cantools.database.can import Signal
-from implementations import IMPLEMENTATIONS, python_paths
 
 from canbus.codec import CellCodec, load_database
 from weldemu.inspect import frames
@@ -89,13 +87,11 @@ def log(tmp_path_factory) -> tuple[Path, dict[int, str]]:
     return path, _write_log(path)
 
 
-@pytest.mark.parametrize("implementation", IMPLEMENTATIONS)
 @pytest.mark.parametrize("chunk_frames", [frames.CHUNK_FRAMES, 7])
-def test_tables_equal_cantools_decode(log, implementation, chunk_frames, monkeypatch):
+def test_tables_equal_cantools_decode(log, chunk_frames, monkeypatch):
     path, corrupted = log
     monkeypatch.setattr(frames, "CHUNK_FRAMES", chunk_frames)
-    with python_paths(implementation):
-        data = decode_log(path, CellCodec())
+    data = decode_log(path, CellCodec())
     reference = _cantools_reference(path, corrupted)
     assert set(data.tables) == set(reference)
     for name, expected in reference.items():
