@@ -222,6 +222,20 @@ def test_log_format_inspect_cannot_read_is_refused(tmp_path, capsys):
 
 # ---- 7. a spoofed ArcCommand after the program's OFF -----------------------------------
 
+class _ProgressHook:
+    """Stands in for ``weldemu run``'s progress (weldemu.progress.RunProgress): ``hook`` is called every
+    tick as the bar would be."""
+
+    def __init__(self, hook) -> None:
+        self._hook = hook
+
+    def __call__(self, ctrl) -> None:
+        self._hook(ctrl)
+
+    def close(self) -> None:
+        """The run's end: the hook has nothing to close."""
+
+
 class _Attacker:
     """A foreign node on the cell's in-process channel, stepped once per tick after the cell's nodes, in
     the clock's hand-off (the run's progress hook, called first after tick 0, puts it there).
@@ -292,7 +306,7 @@ class _ArcReporter(_Attacker):
 
 def _attacked_run(tmp_path, monkeypatch, attacker: _Attacker, channel: str) -> tuple[int, dict]:
     program = write_program(tmp_path, length_mm=20.0)
-    monkeypatch.setattr(run_command, "_progress_printer", lambda total_ticks: attacker)
+    monkeypatch.setattr(run_command, "RunProgress", lambda weld_ticks, pass_count: _ProgressHook(attacker))
     try:
         code = main(["run", str(program), "--channel", channel, "--report", str(tmp_path / "r.json")])
     finally:
@@ -343,7 +357,7 @@ class _Flooder:
 def test_emcy_flood_keeps_the_report_small(tmp_path, monkeypatch):
     program = write_program(tmp_path, length_mm=5.0)
     flooder = _Flooder("failsafe-emcy", per_tick=1000, ticks=range(500, 700))
-    monkeypatch.setattr(run_command, "_progress_printer", lambda total_ticks: flooder)
+    monkeypatch.setattr(run_command, "RunProgress", lambda weld_ticks, pass_count: _ProgressHook(flooder))
     try:
         code = main(["run", str(program), "--channel", "failsafe-emcy", "--report", str(tmp_path / "r.json")])
     finally:
