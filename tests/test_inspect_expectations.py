@@ -7,6 +7,8 @@
 - custom: the dwells at the lateral extremes are the points' ``stay_s``.
 - The dwell estimator on an analytic rest-to-rest stroke whose corner
   blends are short (the corner smoothing of a slow stroke), with known dwells.
+- examples/weave_triangle.toml (robot-stop dwells in distance mode): the measured dwell lies
+  between the hold and the hold plus the carrier's braking time v/a.
 - examples/weave_l_type.toml run and inspected: the centre and dwells match
   the figures above and the program's 0.1 s dwells.
 """
@@ -95,3 +97,20 @@ def test_l_type_example_measures_its_centre_and_dwells(tmp_path, capsys):
     assert checks["pass 1 centre z"]["measured"] == pytest.approx(2.0 * S45, abs=0.01)
     assert checks["pass 1 dwell left"]["measured"] == pytest.approx(0.1, abs=2e-3)
     assert checks["pass 1 dwell right"]["measured"] == pytest.approx(0.1, abs=2e-3)
+
+
+def test_robot_stop_in_distance_mode_measures_the_hold_and_the_braking_approach(tmp_path, capsys):
+    """examples/weave_triangle.toml: 0.05 s robot-stop dwells in distance mode at 7 mm/s, 1000 mm/s^2. The
+    carrier brakes into each dwell over v/a = 7 ms, and the phase, following it, slows the torch into the
+    extreme as much: the torch stays at the extreme at least the 0.05 s hold and at most that plus v/a."""
+    program = REPO / "examples" / "weave_triangle.toml"
+    log = tmp_path / "triangle.log"
+    assert cli_main(["run", str(program), "--quiet", "--log", str(log)]) == 0
+    capsys.readouterr()
+    code = cli_main(["inspect", str(log), "--program", str(program), "--check", "--json"])
+    doc = json.loads(capsys.readouterr().out)
+    checks = {c["name"]: c for c in doc["checks"]}
+    assert code == 0 and doc["passed"], [c for c in doc["checks"] if not c["passed"]]
+    for side in ("left", "right"):
+        assert 0.05 <= checks[f"pass 1 dwell {side}"]["measured"] <= 0.05 + 7.0 / 1000.0
+        assert checks[f"pass 1 dwell {side}"]["expected"] == pytest.approx(0.05 + 0.0035)

@@ -145,7 +145,7 @@ def program_checks(ins: Inspection) -> list[Check]:
                 continue
             name, tolerance = FIGURE_TOLERANCES[row.quantity]
             checks.append(_within(f"pass {pm.pass_number} {name}", row.unit, row.measured, row.expected,
-                                  tolerance(row.expected)))
+                                  tolerance(row.expected) + row.slack))
     return checks
 
 

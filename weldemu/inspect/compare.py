@@ -44,6 +44,7 @@ class Comparison:
     unit: str
     expected: float | None
     measured: float | None
+    slack: float = 0.0      # what the measurement cannot tell from the expected value (unit), beyond the check's tolerance
 
     @property
     def difference(self) -> float | None:
@@ -163,8 +164,14 @@ def compare_pass(job: PassJob, figures: WeaveFigures, motion: MotionSettings) ->
     if weave.enabled:
         period = expected_period_s(weave, v, tick_s, accel)
         dwell_left, dwell_right = expected_dwells_s(weave, tick_s)
+        # Robot-stop in distance mode: the carrier brakes into the dwell and out of it (v/a each way), and the
+        # phase, following the carrier, brings the torch to the extreme as slowly: the measured dwell holds
+        # up to v/a of that approach besides the hold. Expected: the hold plus half of it, either way.
+        braking_s = v / accel if weave.dwell_mode == "robot_stop" and weave.distance_mode else 0.0
         rows += [Comparison("weave amplitude", "mm", expected_amplitude_mm(weave), figures.amplitude_mm),
                  Comparison("weave cycle frequency", "Hz", 1.0 / period if period else None, figures.frequency_hz),
-                 Comparison("dwell left", "s", dwell_left, figures.dwell_left_s),
-                 Comparison("dwell right", "s", dwell_right, figures.dwell_right_s)]
+                 *(Comparison(name, "s", None if dwell is None else dwell + braking_s / 2, measured,
+                              braking_s / 2)
+                   for name, dwell, measured in (("dwell left", dwell_left, figures.dwell_left_s),
+                                                 ("dwell right", dwell_right, figures.dwell_right_s)))]
     return tuple(rows)
