@@ -82,15 +82,20 @@ def test_dwell_measured_with_short_corner_blends():
     assert np.median(cycles.dwell_right_s) == pytest.approx(right_s, abs=1.5e-3)
 
 
-def test_l_type_example_measures_its_centre_and_dwells(tmp_path, capsys):
-    program = REPO / "examples" / "weave_l_type.toml"
-    log = tmp_path / "l_type.log"
+def _passed_checks_of_example(name: str, tmp_path: Path, capsys) -> dict[str, dict]:
+    """examples/<name>.toml run and inspected with --check: every verdict passed; the checks by name."""
+    program = REPO / "examples" / f"{name}.toml"
+    log = tmp_path / f"{name}.log"
     assert cli_main(["run", str(program), "--quiet", "--log", str(log)]) == 0
     capsys.readouterr()
     code = cli_main(["inspect", str(log), "--program", str(program), "--check", "--json"])
     doc = json.loads(capsys.readouterr().out)
-    checks = {c["name"]: c for c in doc["checks"]}
     assert code == 0 and doc["passed"], [c for c in doc["checks"] if not c["passed"]]
+    return {c["name"]: c for c in doc["checks"]}
+
+
+def test_l_type_example_measures_its_centre_and_dwells(tmp_path, capsys):
+    checks = _passed_checks_of_example("weave_l_type", tmp_path, capsys)
     assert checks["pass 1 centre y"]["expected"] == pytest.approx(-0.5 * S45)
     assert checks["pass 1 centre z"]["expected"] == pytest.approx(2.0 * S45)
     assert checks["pass 1 centre y"]["measured"] == pytest.approx(-0.5 * S45, abs=0.01)
@@ -103,14 +108,7 @@ def test_robot_stop_in_distance_mode_measures_the_hold_and_the_braking_approach(
     """examples/weave_triangle.toml: 0.05 s robot-stop dwells in distance mode at 7 mm/s, 1000 mm/s^2. The
     carrier brakes into each dwell over v/a = 7 ms, and the phase, following it, slows the torch into the
     extreme as much: the torch stays at the extreme at least the 0.05 s hold and at most that plus v/a."""
-    program = REPO / "examples" / "weave_triangle.toml"
-    log = tmp_path / "triangle.log"
-    assert cli_main(["run", str(program), "--quiet", "--log", str(log)]) == 0
-    capsys.readouterr()
-    code = cli_main(["inspect", str(log), "--program", str(program), "--check", "--json"])
-    doc = json.loads(capsys.readouterr().out)
-    checks = {c["name"]: c for c in doc["checks"]}
-    assert code == 0 and doc["passed"], [c for c in doc["checks"] if not c["passed"]]
+    checks = _passed_checks_of_example("weave_triangle", tmp_path, capsys)
     for side in ("left", "right"):
         assert 0.05 <= checks[f"pass 1 dwell {side}"]["measured"] <= 0.05 + 7.0 / 1000.0
         assert checks[f"pass 1 dwell {side}"]["expected"] == pytest.approx(0.05 + 0.0035)

@@ -19,6 +19,7 @@ socketcan [--weldemu-channel vcan0]`` runs the same tests on a real bus
 """
 from __future__ import annotations
 
+import itertools
 import json
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -80,7 +81,7 @@ def weldemu_run(request: pytest.FixtureRequest, tmp_path: Path) -> Callable[...,
         value = request.config.getoption(option)
         if value is not None:
             bus_flags += [flag, value]
-    runs = iter(range(1, 1_000_000))
+    runs = itertools.count(1)
 
     def run(program: str | Path, *flags: str) -> WeldRun:
         # Imported here: a project's pytest start-up does not pay for the emulator unless a test runs one.
